@@ -1,0 +1,13 @@
+# Strict warnings, as errors, for every firmware target (libcanard's set, STYLE.md).
+add_library(gear_warnings INTERFACE)
+target_compile_options(gear_warnings INTERFACE
+    -Wall -Wextra -Werror -pedantic -Wconversion -Wsign-conversion -Wdouble-promotion
+    -Wfloat-equal -Wundef -Wswitch-enum -Wshadow -Wcast-align -Wstrict-prototypes
+    -Wmissing-prototypes -Wvla -Wstack-usage=2048)
+
+# Each part in its own folder, added when present.
+foreach(part core can app port/linux tests)
+    if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt")
+        add_subdirectory(${part})
+    endif()
+endforeach()
