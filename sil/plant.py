@@ -38,9 +38,10 @@ def _check_finite(name: str, value: float) -> None:
 
 
 def _check_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> None:
-    _check_finite(name, value)
+    left = "(" if lo_open else "["
+    if not math.isfinite(value):
+        raise ParameterError(f"{name} must be a finite number in {left}{lo}, {hi}], got {value!r}")
     if (value <= lo if lo_open else value < lo) or value > hi:
-        left = "(" if lo_open else "["
         raise ParameterError(f"{name} must be in {left}{lo}, {hi}], got {value!r}")
 
 
