@@ -1,0 +1,225 @@
+/*
+ * gear_num.h: the numeric layer of the control core (one compile-time switch).
+ *
+ *   GEAR_FIXED_POINT = 0 (default): gear_real_t is float (single precision, for FPU targets);
+ *                                    with GEAR_REAL_DOUBLE = 1 it is double (host reference only).
+ *   GEAR_FIXED_POINT = 1:           gear_real_t is int32_t in Q4.27 (GEAR_Q_SIG = 27): range
+ *                                    [-16, 16), LSB 2^-27 = 7.45e-9. No floating point is
+ *                                    used in any step function; init/design may use double.
+ *
+ * Q formats (fixed build) and why they cannot overflow:
+ *   signals x, y, w, u, du (Q4.27): on the chaotic attractor |x| < 2 and |y| < 0.5 (checked in
+ *     tests/test_core_closed_loop.py); the CAN frames carry at most +-5.24288 (20-bit, 1e-5) and
+ *     the torque frame +-4, so the format has a factor 3 of headroom over the frames' range and
+ *     8 over the attractor. Why 27 fraction bits and not 24: the GPC's y-difference gains are
+ *     large (sum |kdy| ~ 570 with the defaults, see gear_gpc.h), so the rounding of a CAN count
+ *     (1e-5, not a dyadic number) to the format reaches the torque as 570 * LSB/2 * 2; at Q7.24
+ *     that is 3.4e-5 > one torque LSB (1e-5), at Q4.27 it is 4.3e-6. Every sum and product is
+ *     formed in int64 and saturated back with gear_sat32() - never wrapped.
+ *   GPC gains (int32 mantissa, per-row exponent chosen at init, see gear_gpc.c): mantissa
+ *     < 2^28 and signals clamped to +-8 units (2^30) before a product, so a product is < 2^58
+ *     and the three of one update < 2^60; the transposed-form states are Q4.27, saturated.
+ *   QP (gear_gpc.c): multipliers clamped to 2^30, prefix-sum rows < 2^28, so the int64
+ *     accumulators sum_c mu_c * hw_c stay below 16 * 2^58 = 2^62 and are exact.
+ *   SMC (gear_smc.c): 1/phi in Q11.20, |x| clamped to 6 before x^3 (x^3 < 2^62 in Q27).
+ *
+ * Conversions to and from the CAN raw counts (1e-5 per count, int32) are integer-only in the
+ * fixed build, so the application layer needs no floating point there.
+ */
+#ifndef GEAR_NUM_H
+#define GEAR_NUM_H
+
+#include <float.h>
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "gear_limits.h"
+
+#ifndef GEAR_FIXED_POINT
+#define GEAR_FIXED_POINT 0
+#endif
+#ifndef GEAR_REAL_DOUBLE
+#define GEAR_REAL_DOUBLE 0
+#endif
+#if (GEAR_FIXED_POINT != 0) && (GEAR_FIXED_POINT != 1)
+#error "GEAR_FIXED_POINT must be 0 or 1"
+#endif
+#if (GEAR_REAL_DOUBLE != 0) && (GEAR_REAL_DOUBLE != 1)
+#error "GEAR_REAL_DOUBLE must be 0 or 1"
+#endif
+#if GEAR_FIXED_POINT && GEAR_REAL_DOUBLE
+#error "GEAR_REAL_DOUBLE applies to the floating-point build only"
+#endif
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Error codes: functions return 0 or the NEGATED value of one of these (e.g. -GEAR_EINVAL). */
+typedef enum {
+    GEAR_OK = 0,
+    GEAR_EINVAL = 1,     /* argument or configuration out of range (state untouched) */
+    GEAR_ESINGULAR = 2,  /* the design's matrix is singular / ill-conditioned */
+    GEAR_ENONFINITE = 3, /* a non-finite input was rejected; the last good output is held */
+    GEAR_ERANGE = 4      /* a designed gain does not fit the fixed-point format */
+} gear_err_t;
+
+/* One CAN count of x, y, w and u is 1e-5 physical units (INTERFACES.md). */
+#define GEAR_RAW_PER_UNIT 100000
+
+#if GEAR_FIXED_POINT
+typedef int32_t gear_real_t; /* Q4.27 */
+#define GEAR_Q_SIG 27
+#define GEAR_REAL_MAX INT32_MAX
+#define GEAR_REAL_MIN INT32_MIN
+#else
+#if GEAR_REAL_DOUBLE
+typedef double gear_real_t;
+#else
+typedef float gear_real_t;
+#endif
+#endif
+
+/* ---- saturating integer helpers (used by the fixed build; valid in both) ---- */
+
+/* int64 -> int32, clamped. */
+static inline int32_t gear_sat32(int64_t v)
+{
+    if (v > (int64_t)INT32_MAX) {
+        return INT32_MAX;
+    }
+    if (v < (int64_t)INT32_MIN) {
+        return INT32_MIN;
+    }
+    return (int32_t)v;
+}
+
+/* v / 2^sh rounded to nearest, ties away from zero; no right shift of a negative value.
+ * Precondition: 0 < sh < 63, |v| < 2^62. */
+static inline int64_t gear_rshift_round(int64_t v, unsigned sh)
+{
+    const uint64_t half = (uint64_t)1 << (sh - 1U);
+    if (v >= 0) {
+        return (int64_t)(((uint64_t)v + half) >> sh);
+    }
+    return -(int64_t)(((uint64_t)(-v) + half) >> sh);
+}
+
+/* v / 2^sh rounded to nearest, ties up (towards +inf), branch-free for hot loops: the bias
+ * 2^62 makes the shifted value non-negative, so only unsigned shifts are used.
+ * Precondition: 0 < sh < 62, |v| < 2^62. */
+static inline int64_t gear_rshift_round_hu(int64_t v, unsigned sh)
+{
+    const uint64_t bias = (uint64_t)1 << 62;
+    return (int64_t)((((uint64_t)v + bias) + ((uint64_t)1 << (sh - 1U))) >> sh) - (int64_t)(bias >> sh);
+}
+
+/* Saturating add and subtract of two int32 values. */
+static inline int32_t gear_add_sat(int32_t a, int32_t b) { return gear_sat32((int64_t)a + (int64_t)b); }
+static inline int32_t gear_sub_sat(int32_t a, int32_t b) { return gear_sat32((int64_t)a - (int64_t)b); }
+
+/* (a * b) / 2^sh, rounded and saturated: a product of two Q numbers back to a Q format. */
+static inline int32_t gear_mul_q(int32_t a, int32_t b, unsigned sh)
+{
+    return gear_sat32(gear_rshift_round((int64_t)a * (int64_t)b, sh));
+}
+
+/* Clamp v to [-lim, lim] (lim >= 0). */
+static inline int32_t gear_clamp_sym32(int32_t v, int32_t lim)
+{
+    if (v > lim) {
+        return lim;
+    }
+    if (v < -lim) {
+        return -lim;
+    }
+    return v;
+}
+
+/* ---- conversions between CAN raw counts (1e-5 per count) and gear_real_t ---- */
+
+#if GEAR_FIXED_POINT
+/* raw * 2^27 / 1e5, rounded to nearest (ties away from zero); exact in int64 for any int32 raw,
+ * saturated to the Q4.27 range (|raw| >= 1,600,000 counts = 16 units). Integer only. */
+static inline gear_real_t gear_num_from_raw(int32_t raw)
+{
+    const int64_t num = (int64_t)raw * ((int64_t)1 << GEAR_Q_SIG);
+    const int64_t half = GEAR_RAW_PER_UNIT / 2;
+    const int64_t q = (num >= 0) ? (num + half) / GEAR_RAW_PER_UNIT : (num - half) / GEAR_RAW_PER_UNIT;
+    return gear_sat32(q);
+}
+
+/* q * 1e5 / 2^27, rounded to nearest (ties away from zero). Cannot overflow: |result| <= 1.6e6.
+ * Integer only. */
+static inline int32_t gear_num_to_raw(gear_real_t v)
+{
+    return (int32_t)gear_rshift_round((int64_t)v * GEAR_RAW_PER_UNIT, GEAR_Q_SIG);
+}
+
+/* Always true in the fixed build: every bit pattern is a valid Q4.27 number. */
+static inline bool gear_num_is_finite(gear_real_t v)
+{
+    (void)v;
+    return true;
+}
+
+/* Host/init helpers (floating point: not for the step path). Saturating, NaN -> 0, +-Inf -> the format limits. */
+static inline gear_real_t gear_num_from_double(double v)
+{
+    const double s = v * (double)((int64_t)1 << GEAR_Q_SIG);
+    if (!(s >= -1e300 && s <= 1e300)) { /* NaN or +-Inf */
+        return (s > 0.0) ? INT32_MAX : ((s < 0.0) ? INT32_MIN : 0);
+    }
+    if (s >= 2147483647.0) {
+        return INT32_MAX;
+    }
+    if (s <= -2147483648.0) {
+        return INT32_MIN;
+    }
+    return (int32_t)((s >= 0.0) ? (s + 0.5) : (s - 0.5));
+}
+
+static inline double gear_num_to_double(gear_real_t v) { return (double)v / (double)((int64_t)1 << GEAR_Q_SIG); }
+
+#else /* floating point */
+
+#if GEAR_REAL_DOUBLE
+#define GEAR_REAL_HUGE DBL_MAX
+#else
+#define GEAR_REAL_HUGE FLT_MAX
+#endif
+
+/* False for NaN and +-Inf (comparisons with NaN are false). */
+static inline bool gear_num_is_finite(gear_real_t v) { return (v >= -GEAR_REAL_HUGE) && (v <= GEAR_REAL_HUGE); }
+
+static inline gear_real_t gear_num_from_raw(int32_t raw)
+{
+    return (gear_real_t)raw / (gear_real_t)GEAR_RAW_PER_UNIT;
+}
+
+/* Rounded to nearest (ties away from zero), saturated to int32; NaN -> 0, +-Inf -> limits. */
+static inline int32_t gear_num_to_raw(gear_real_t v)
+{
+    const gear_real_t s = v * (gear_real_t)GEAR_RAW_PER_UNIT;
+    if (!gear_num_is_finite(s)) {
+        return (s > (gear_real_t)0) ? INT32_MAX : ((s < (gear_real_t)0) ? INT32_MIN : 0);
+    }
+    if (s >= (gear_real_t)2147483520.0) { /* largest float below 2^31 */
+        return INT32_MAX;
+    }
+    if (s <= (gear_real_t)-2147483648.0) {
+        return INT32_MIN;
+    }
+    return (int32_t)((s >= (gear_real_t)0) ? (s + (gear_real_t)0.5) : (s - (gear_real_t)0.5));
+}
+
+static inline gear_real_t gear_num_from_double(double v) { return (gear_real_t)v; }
+static inline double gear_num_to_double(gear_real_t v) { return (double)v; }
+
+#endif /* GEAR_FIXED_POINT */
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* GEAR_NUM_H */
