@@ -1,0 +1,40 @@
+# firmware/app: supervision + application step, one library per numeric variant of the core.
+if(NOT TARGET gear_core_float OR NOT TARGET gear_core_fixed)
+    # Not an error while the core is being written; tests/test_can_app.py fails when the app is missing.
+    message(WARNING "firmware/app skipped: it needs the core's gear_core_float and gear_core_fixed targets")
+    return()
+endif()
+
+foreach(variant float fixed)
+    if(variant STREQUAL "fixed")
+        set(fp 1)
+    else()
+        set(fp 0)
+    endif()
+    add_library(gear_app_${variant} STATIC ${CMAKE_CURRENT_SOURCE_DIR}/gear_app.c)
+    target_include_directories(gear_app_${variant} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+    target_compile_definitions(gear_app_${variant} PUBLIC GEAR_FIXED_POINT=${fp})
+    target_link_libraries(gear_app_${variant} PUBLIC gear_can gear_core_${variant} PRIVATE gear_warnings)
+endforeach()
+
+if(NOT CMAKE_CROSSCOMPILING)
+    foreach(variant float fixed)
+        add_executable(test_gear_app_${variant} tests/test_gear_app.c)
+        target_include_directories(test_gear_app_${variant} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../can/tests)
+        target_link_libraries(test_gear_app_${variant} PRIVATE gear_app_${variant} gear_warnings)
+        add_test(NAME app_supervision_${variant} COMMAND test_gear_app_${variant})
+    endforeach()
+
+    if(GEAR_SANITIZERS)
+        # The app step recompiled under ASan + UBSan (the core linked as built).
+        add_executable(test_gear_app_san tests/test_gear_app.c gear_app.c ${GEAR_CAN_SOURCES})
+        target_include_directories(test_gear_app_san PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
+            ${CMAKE_CURRENT_SOURCE_DIR}/../can/tests ${GEAR_CAN_INCLUDE_DIRS})
+        target_compile_definitions(test_gear_app_san PRIVATE GEAR_FIXED_POINT=0)
+        target_compile_options(test_gear_app_san PRIVATE ${GEAR_SAN_FLAGS})
+        target_link_options(test_gear_app_san PRIVATE ${GEAR_SAN_FLAGS})
+        target_link_libraries(test_gear_app_san PRIVATE gear_core_float gear_warnings)
+        add_test(NAME app_supervision_asan_ubsan COMMAND test_gear_app_san)
+        set_tests_properties(app_supervision_asan_ubsan PROPERTIES ENVIRONMENT "${GEAR_SAN_ENV}")
+    endif()
+endif()
