@@ -1,0 +1,41 @@
+/* Facts of each supported board, selected by one GEAR_BOARD_* definition from CMake
+ * (firmware/port/cortexm/CMakeLists.txt checks the combination of board, core and numeric build). */
+#ifndef GEAR_BOARD_H
+#define GEAR_BOARD_H
+
+#if defined(GEAR_BOARD_STM32F405)
+/* STM32F405 (Cortex-M4F), RM0090 12.1.2 Table 61: 82 maskable interrupts. */
+#define GEAR_BOARD_NAME "stm32f405"
+#define GEAR_BOARD_IRQ_COUNT 82u
+#define GEAR_BOARD_IRQN_CAN_RX0 20u
+#define GEAR_BOARD_IRQN_CAN_SCE 22u
+#define GEAR_BOARD_CORE_HZ 168000000u
+#define GEAR_BOARD_CAN_PCLK_HZ 42000000u /* APB1 */
+#define GEAR_BOARD_HAS_CAN 1
+#elif defined(GEAR_BOARD_STM32F072)
+/* STM32F072 (Cortex-M0), RM0091 "Interrupts and events", vector table: 32 interrupts; bxCAN shares IRQ 30 with CEC. */
+#define GEAR_BOARD_NAME "stm32f072"
+#define GEAR_BOARD_IRQ_COUNT 32u
+#define GEAR_BOARD_IRQN_CAN_RX0 30u
+#define GEAR_BOARD_IRQN_CAN_SCE 30u
+#define GEAR_BOARD_CORE_HZ 48000000u
+#define GEAR_BOARD_CAN_PCLK_HZ 48000000u /* APB */
+#define GEAR_BOARD_HAS_CAN 1
+#elif defined(GEAR_BOARD_MPS2_AN386)
+/* QEMU mps2-an386 (Cortex-M4F): 32 external interrupts in QEMU's model; SysTick runs on the
+ * 25 MHz system clock. */
+#define GEAR_BOARD_NAME "mps2-an386"
+#define GEAR_BOARD_IRQ_COUNT 32u
+#define GEAR_BOARD_CORE_HZ 25000000u
+#define GEAR_BOARD_HAS_CAN 0
+#elif defined(GEAR_BOARD_MICROBIT)
+/* QEMU microbit (nRF51822, Cortex-M0): 32 interrupts; QEMU's SysTick runs at 16 MHz. */
+#define GEAR_BOARD_NAME "microbit"
+#define GEAR_BOARD_IRQ_COUNT 32u
+#define GEAR_BOARD_CORE_HZ 16000000u
+#define GEAR_BOARD_HAS_CAN 0
+#else
+#error "define one GEAR_BOARD_* (STM32F405, STM32F072, MPS2_AN386, MICROBIT)"
+#endif
+
+#endif /* GEAR_BOARD_H */

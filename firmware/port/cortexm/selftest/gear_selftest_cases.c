@@ -1,0 +1,39 @@
+/* Self-test cases, see gear_selftest_cases.h. */
+#include "gear_selftest_cases.h"
+
+const char *gear_selftest_case_name(unsigned index)
+{
+    switch (index) {
+    case GEAR_ST_GPC_UNC:
+        return "gpc_unconstrained";
+    case GEAR_ST_GPC_CON:
+        return "gpc_constrained";
+    case GEAR_ST_SMC:
+        return "smc";
+    case GEAR_ST_OFF:
+        return "off";
+    default:
+        return "?";
+    }
+}
+
+void gear_selftest_case_cfg(unsigned index, gear_ctrl_cfg_t *cfg)
+{
+    gear_ctrl_default_cfg(cfg);
+    if (index == GEAR_ST_SMC) {
+        cfg->mode = GEAR_MODE_SMC;
+        return;
+    }
+    if (index == GEAR_ST_OFF) {
+        cfg->mode = GEAR_MODE_OFF;
+        return;
+    }
+    cfg->mode = GEAR_MODE_GPC;
+    if (index == GEAR_ST_GPC_CON) {
+        /* The paper's plant needs |u| of about 0.1; these limits make both constraint kinds
+         * bind during the transient from the chaotic attractor, so the QP runs its sweeps. */
+        cfg->gpc.constrained = 1u;
+        cfg->gpc.u_max = 0.05;
+        cfg->gpc.du_max = 0.002;
+    }
+}

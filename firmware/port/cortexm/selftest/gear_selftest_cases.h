@@ -1,0 +1,31 @@
+/* The controller configurations of the QEMU self-test, shared by the host vector generator
+ * (tools/gear_vectors_host.c, linked to the host build's core library) and the Cortex-M
+ * self-test image, so both run exactly the same design. */
+#ifndef GEAR_SELFTEST_CASES_H
+#define GEAR_SELFTEST_CASES_H
+
+#include <stdint.h>
+
+#include "gear_ctrl.h"
+
+/* GEAR_ST_OFF runs gear_ctrl_step in OFF mode: the cost of the interface alone (argument and
+ * finiteness checks, dispatch), to tell it apart from the control laws'. */
+enum { GEAR_ST_GPC_UNC = 0, GEAR_ST_GPC_CON = 1, GEAR_ST_SMC = 2, GEAR_ST_OFF = 3, GEAR_ST_CASES = 4 };
+
+/* Expected output of one step: u as its bit pattern (int32 Q4.27, or the IEEE-754 float bits),
+ * the flags and the QP sweeps. */
+typedef struct {
+    uint32_t u_bits;
+    uint16_t flags;
+    uint16_t iterations;
+} gear_vec_expect_t;
+
+/* Inputs of one step as CAN raw counts (1e-5), converted with gear_num_from_raw on both sides. */
+enum { GEAR_VEC_X = 0, GEAR_VEC_Y = 1, GEAR_VEC_W = 2, GEAR_VEC_U_APPLIED = 3, GEAR_VEC_INPUTS = 4 };
+
+const char *gear_selftest_case_name(unsigned index);
+/* Fills cfg for case index (< GEAR_ST_CASES): the core's defaults, mode GPC or SMC, and for the
+ * constrained case tight limits so the QP is active on many steps (the worst case is measured). */
+void gear_selftest_case_cfg(unsigned index, gear_ctrl_cfg_t *cfg);
+
+#endif /* GEAR_SELFTEST_CASES_H */
