@@ -13,7 +13,7 @@ import sys
 from sil.plant import ParameterError
 
 # Modules that each contribute subcommands; listed here so the CLI shape is visible in one place.
-COMMAND_MODULES = ("sil.cmd_chaos",)
+COMMAND_MODULES = ("sil.cmd_chaos", "sil.cmd_run", "sil.can_codec")
 
 
 class CliError(Exception):
