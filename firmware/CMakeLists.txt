@@ -5,6 +5,13 @@ target_compile_options(gear_warnings INTERFACE
     -Wfloat-equal -Wundef -Wswitch-enum -Wshadow -Wcast-align -Wstrict-prototypes
     -Wmissing-prototypes -Wvla -Wstack-usage=2048)
 
+# Cortex-M images (toolchain cmake/arm-none-eabi.cmake, the ARM presets of CMakePresets.json):
+# only the port is added; it compiles the core, codec and application sources itself.
+if(CMAKE_CROSSCOMPILING)
+    add_subdirectory(port/cortexm)
+    return()
+endif()
+
 # Each part in its own folder, added when present.
 foreach(part core can app port/linux tests)
     if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt")
