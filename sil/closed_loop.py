@@ -20,7 +20,8 @@ switch at tau = 1000, the middle of the 1000-tau control period, so each level i
 and the last 500 tau (the window of the Lyapunov estimate) run at w = 0.
 
 Plant integration: classical RK4, 4 substeps per sample (``IntegratorConfig()`` defaults), on
-scalars, inlined for speed; tests/test_core_closed_loop.py checks it against ``sil.plant``.
+scalars through the runner's stepper ``sil.fastplant``; tests/test_core_closed_loop.py checks it
+against ``sil.plant``.
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sil.core_lib import MODE_GPC, MODE_OFF, MODE_SMC, Controller, Core
-from sil.plant import BACKLASH_K3, SAMPLE_TIME, GearParams, ParameterError
+from sil.fastplant import FastPlant
+from sil.plant import SAMPLE_TIME, GearParams, IntegratorConfig, ParameterError
 
 TORQUE_LSB = 1e-5  # INTERFACES.md: torque frame resolution
 TORQUE_RANGE = 4.0  # torque frame physical range
@@ -85,41 +87,18 @@ def quantise(u: float) -> float:
 
 
 class Plant:
-    """Eq. (11) with u held over a sample, RK4 with ``substeps`` steps: scalar and fast."""
+    """Eq. (11) with u held over one sample, RK4 with ``substeps`` steps, on scalars.
+
+    A thin front of the runner's stepper (``sil.fastplant.FastPlant``), so that the offline
+    closed loop and the SIL integrate with the same arithmetic.
+    """
 
     def __init__(self, p: GearParams, substeps: int = 4, sample_time: float = SAMPLE_TIME) -> None:
-        self.c = p.damping
-        self.bias = p.eps * p.f_m
-        self.amp = p.eps * p.f_e * p.omega_e**2
-        self.om = p.omega_e
-        self.ph = p.phi_e
-        self.n = substeps
-        self.h = sample_time / substeps
+        self._plant = FastPlant(p, IntegratorConfig(method="rk4", h=sample_time, substeps=substeps))
+        self._ts = sample_time
 
     def sample(self, tau: float, x: float, y: float, u: float) -> tuple[float, float]:
-        c, k3, h, om, ph, amp = self.c, BACKLASH_K3, self.h, self.om, self.ph, self.amp
-        b = self.bias + u
-        h2 = h / 2
-        cos = math.cos
-        t = tau
-        for _ in range(self.n):
-            f1 = b + amp * cos(om * t + ph)
-            f2 = b + amp * cos(om * (t + h2) + ph)
-            f4 = b + amp * cos(om * (t + h) + ph)
-            k1y = -c * y + k3 * x * (1.0 - x * x) + f1
-            x2 = x + h2 * y
-            y2 = y + h2 * k1y
-            k2y = -c * y2 + k3 * x2 * (1.0 - x2 * x2) + f2
-            x3 = x + h2 * y2
-            y3 = y + h2 * k2y
-            k3y = -c * y3 + k3 * x3 * (1.0 - x3 * x3) + f2
-            x4 = x + h * y3
-            y4 = y + h * k3y
-            k4y = -c * y4 + k3 * x4 * (1.0 - x4 * x4) + f4
-            x = x + h / 6 * (y + 2 * y2 + 2 * y3 + y4)
-            y = y + h / 6 * (k1y + 2 * k2y + 2 * k3y + k4y)
-            t += h
-        return x, y
+        return self._plant.integrate(tau, x, y, u, self._ts)
 
 
 def make_controller(core: Core, kind: str, gpc: dict | None = None, smc: dict | None = None) -> Controller:

@@ -140,7 +140,9 @@ def test_constrained_gpc_limits_and_iterations(cores) -> None:
         u_max = 0.5 * peak
         ctl, sc, tr = run(variant, "gpc", 0, constrained=1, u_max=u_max, du_max=0.05, qp_iter_max=12)
         assert np.abs(tr.u).max() <= u_max + 1e-7
-        assert np.abs(np.diff(tr.u[sc.k_engage :])).max() <= 0.05 + 1e-7
+        # The du limit binds the move from the u that was applied (quantised to 1e-5): u(t) - u_applied(t-1).
+        k = sc.k_engage
+        assert np.abs(tr.u[k + 1 :] - tr.u_applied[k:-1]).max() <= 0.05 + 1e-7
         assert tr.iterations.max() <= 12
         assert (tr.iterations > 0).sum() > 0  # the QP was really active
         assert lyapunov(ctl, "gpc", sc, tr) < -0.05
