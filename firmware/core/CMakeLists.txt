@@ -11,18 +11,29 @@ if(NOT GEAR_NUMERIC MATCHES "^(float|fixed)$")
     message(FATAL_ERROR "GEAR_NUMERIC must be 'float' or 'fixed', got '${GEAR_NUMERIC}'")
 endif()
 
+# GCC's basic-block (SLP) vectoriser packs the step's scalar loads and stores into SSE pairs
+# and shuffles them apart again: on the host that costs the short step paths ~10 instructions
+# (callgrind, tests/bench/bench_core.py). The core has no loop it would help. Not on ARM (the
+# Cortex-M images have no vector unit; firmware/port/cortexm compiles the sources itself).
+set(GEAR_CORE_TUNING "")
+if(CMAKE_C_COMPILER_ID STREQUAL "GNU")
+    set(GEAR_CORE_TUNING -fno-tree-slp-vectorize)
+endif()
+
 # gear_core_<variant> (static) and gear_core_<variant>_shared (libgear_core_<variant>.so, ctypes).
 function(gear_core_variant variant fixed)
     add_library(gear_core_${variant} STATIC ${GEAR_CORE_SOURCES})
     target_include_directories(gear_core_${variant} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
     target_compile_definitions(gear_core_${variant} PUBLIC GEAR_FIXED_POINT=${fixed})
     target_link_libraries(gear_core_${variant} PRIVATE gear_warnings)
+    target_compile_options(gear_core_${variant} PRIVATE ${GEAR_CORE_TUNING})
     set_target_properties(gear_core_${variant} PROPERTIES POSITION_INDEPENDENT_CODE ON)
     if(NOT CMAKE_CROSSCOMPILING)
         add_library(gear_core_${variant}_shared SHARED ${GEAR_CORE_SOURCES})
         target_include_directories(gear_core_${variant}_shared PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
         target_compile_definitions(gear_core_${variant}_shared PUBLIC GEAR_FIXED_POINT=${fixed})
         target_link_libraries(gear_core_${variant}_shared PRIVATE gear_warnings)
+        target_compile_options(gear_core_${variant}_shared PRIVATE ${GEAR_CORE_TUNING})
         set_target_properties(gear_core_${variant}_shared PROPERTIES OUTPUT_NAME gear_core_${variant})
     endif()
 endfunction()
@@ -37,6 +48,7 @@ if(NOT CMAKE_CROSSCOMPILING)
     target_include_directories(gear_core_double_shared PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
     target_compile_definitions(gear_core_double_shared PUBLIC GEAR_FIXED_POINT=0 GEAR_REAL_DOUBLE=1)
     target_link_libraries(gear_core_double_shared PRIVATE gear_warnings)
+    target_compile_options(gear_core_double_shared PRIVATE ${GEAR_CORE_TUNING})
     set_target_properties(gear_core_double_shared PROPERTIES OUTPUT_NAME gear_core_double)
 endif()
 

@@ -1,6 +1,9 @@
 /* gear_ctrl.c: the controller interface (GPC / SMC / OFF behind one step). See gear_ctrl.h. */
 #include "gear_ctrl.h"
 
+#include "gear_step_inl.h"
+
+#include <math.h>
 #include <stddef.h>
 #include <string.h>
 
@@ -74,57 +77,116 @@ void gear_ctrl_reset(gear_ctrl_t *c)
     c->u_last_good = 0;
 }
 
+_Static_assert((GEAR_STEP_FLAG_SATURATED == GEAR_FLAG_SATURATED) && (GEAR_STEP_FLAG_QP_CAPPED == GEAR_FLAG_QP_CAPPED) &&
+                   (GEAR_STEP_FLAG_QP_ACTIVE == GEAR_FLAG_QP_ACTIVE),
+               "gear_step_inl.h's flags must be gear_ctrl.h's");
+
+/* The specialised step paths are inlined into gear_ctrl_step, except in the fixed build on
+ * ARMv6-M (Cortex-M0): there every 64-bit product is a library call, the inlined copies cost
+ * 1.4 KB of the image's 32 KiB flash (the m0-fixed application image was at 30.2 KiB) and the
+ * call they save is a small part of a ~600-instruction step. */
+#ifndef GEAR_CTRL_INLINE_STEPS
+#if GEAR_FIXED_POINT && defined(__ARM_ARCH_6M__)
+#define GEAR_CTRL_INLINE_STEPS 0
+#else
+#define GEAR_CTRL_INLINE_STEPS 1
+#endif
+#endif
+
+#if !GEAR_FIXED_POINT
+/* The rejected-input path, out of line: the good path does not pay for its registers. */
+#if defined(__GNUC__)
+__attribute__((noinline, cold))
+#endif
+static int ctrl_reject(gear_ctrl_t *c, gear_ctrl_out_t *out)
+{
+    if (c->fault_count < UINT32_MAX) {
+        c->fault_count++;
+    }
+    out->u = c->u_last_good;
+    out->flags = (uint16_t)GEAR_FLAG_FAULT;
+    out->iterations = 0U;
+    return -GEAR_ENONFINITE;
+}
+#endif
+
+#if defined(__GNUC__)
+#define CTRL_NOINLINE __attribute__((noinline))
+#else
+#define CTRL_NOINLINE
+#endif
+
+/* The general GPC step (first step after a reset, constrained, longer models), out of line and
+ * tail-called: the fast GPC path and the SMC path then make no call and need no stack frame. */
+CTRL_NOINLINE static int ctrl_step_gpc_general(gear_ctrl_t *c, const gear_ctrl_in_t *in, gear_ctrl_out_t *out)
+{
+    uint16_t flags = 0U;
+    uint16_t iterations = 0U;
+    gear_real_t du_unc;
+    const gear_real_t u = gpc_step_inl(&c->gpc, in->x, in->y, in->w, in->u_applied, &flags, &iterations, &du_unc);
+    out->u = u;
+    out->flags = flags;
+    out->iterations = iterations;
+    c->u_last_good = u;
+    return 0;
+}
+
 int gear_ctrl_step(gear_ctrl_t *c, const gear_ctrl_in_t *in, gear_ctrl_out_t *out)
 {
     if ((c == NULL) || (in == NULL) || (out == NULL)) {
         return -GEAR_EINVAL;
     }
     c->step_count++;
-#if GEAR_FIXED_POINT
-    const bool finite = true; /* every Q4.27 bit pattern is a number */
+    const gear_real_t x = in->x;
+    const gear_real_t y = in->y;
+    const gear_real_t w = in->w;
+    const gear_real_t ua = in->u_applied;
+#if !GEAR_FIXED_POINT
+    /* One test for all four, NaN exactly when an input is NaN or +-Inf (isnan is a compiler
+     * builtin, no libm). On an FPU with multiply-accumulate (Cortex-M4) the sum of v*0 (+-0 for
+     * finite v) is a multiply and three multiply-adds; elsewhere the chain (v - v) + y - y ...
+     * (+0 exactly for finite inputs) is as short and does not need the constant. */
+#if defined(__ARM_FP)
+    const gear_real_t zero = (gear_real_t)0;
+    const gear_real_t probe = x * zero + y * zero + w * zero + ua * zero;
 #else
-    /* One test for all four: v*0 is 0 for finite v and NaN for NaN or +-Inf. */
-    const gear_real_t probe = in->x * (gear_real_t)0 + in->y * (gear_real_t)0 + in->w * (gear_real_t)0 +
-                              in->u_applied * (gear_real_t)0;
-    const bool finite = (probe >= (gear_real_t)0) && (probe <= (gear_real_t)0);
+    gear_real_t probe = x - x;
+    probe = (probe + y) - y;
+    probe = (probe + w) - w;
+    probe = (probe + ua) - ua;
 #endif
-    if (!finite) {
-        if (c->fault_count < UINT32_MAX) {
-            c->fault_count++;
-        }
-        out->u = c->u_last_good;
-        out->flags = (uint16_t)GEAR_FLAG_FAULT;
-        out->iterations = 0U;
-        return -GEAR_ENONFINITE;
+    if (isnan(probe)) {
+        return ctrl_reject(c, out);
     }
+#endif
     gear_real_t u = 0;
     uint16_t flags = 0U;
-    uint16_t iterations = 0U;
-    switch (c->mode) {
-    case GEAR_MODE_GPC: {
-        gear_gpc_info_t info;
-        u = gear_gpc_step(&c->gpc, in->x, in->y, in->w, in->u_applied, &info);
-        iterations = info.iterations;
-        flags = (uint16_t)((info.saturated != 0U) ? GEAR_FLAG_SATURATED : 0U) |
-                (uint16_t)((info.capped != 0U) ? GEAR_FLAG_QP_CAPPED : 0U) |
-                (uint16_t)((iterations > 0U) ? GEAR_FLAG_QP_ACTIVE : 0U);
-        break;
-    }
-    case GEAR_MODE_SMC: {
+#if GEAR_CTRL_INLINE_STEPS
+    if (c->mode == GEAR_MODE_GPC) {
+        if (c->gpc.fast == 0U) {
+            return ctrl_step_gpc_general(c, in, out);
+        }
+        u = gpc_step_fast_inl(&c->gpc, x, y, w, ua, &flags);
+    } else if (c->mode == GEAR_MODE_SMC) {
+        u = smc_step_inl(&c->smc, x, y, &flags);
+    } else {
+#else
+    if (c->mode == GEAR_MODE_GPC) {
+        return ctrl_step_gpc_general(c, in, out);
+    } else if (c->mode == GEAR_MODE_SMC) {
+        (void)w;
+        (void)ua;
         uint8_t sat = 0U;
-        u = gear_smc_step(&c->smc, in->x, in->y, &sat);
+        u = gear_smc_step(&c->smc, x, y, &sat);
         flags = (uint16_t)((sat != 0U) ? GEAR_FLAG_SATURATED : 0U);
-        break;
+    } else {
+#endif
+        /* GEAR_MODE_OFF: u = 0 */
     }
-    case GEAR_MODE_OFF:
-    default:
-        u = 0;
-        break;
-    }
-    out->flags = flags;
-    out->iterations = iterations;
-    c->u_last_good = u;
     out->u = u;
+    out->flags = flags;
+    out->iterations = 0U;
+    c->u_last_good = u;
     return 0;
 }
 
@@ -164,9 +226,9 @@ int gear_ctrl_memory_get(const gear_ctrl_t *c, double *v, unsigned n)
     }
     for (unsigned i = 0U; (g->nc > 0U) && (i < g->nu); i++) {
 #if GEAR_FIXED_POINT
-        v[k++] = (double)g->wv[i] / (double)((uint64_t)1 << (GEAR_Q_SIG + g->hw_shift));
+        v[k++] = (double)g->wv[i + 1U] / (double)((uint64_t)1 << (GEAR_Q_SIG + g->hw_shift));
 #else
-        v[k++] = (double)g->wv[i];
+        v[k++] = (double)g->wv[i + 1U];
 #endif
     }
     return 0;
@@ -182,6 +244,7 @@ int gear_ctrl_memory_set(gear_ctrl_t *c, const double *v, unsigned n)
     unsigned k = 0U;
     c->u_last_good = gear_num_from_double(v[k++]);
     g->primed = (v[k++] > 0.5) ? 1U : 0U;
+    gpc_update_fast(g);
     g->y_prev = gear_num_from_double(v[k++]);
     g->u_prev = gear_num_from_double(v[k++]);
     for (unsigned r = 0U; r < g->nrows; r++) {
@@ -195,9 +258,9 @@ int gear_ctrl_memory_set(gear_ctrl_t *c, const double *v, unsigned n)
     for (unsigned i = 0U; (g->nc > 0U) && (i < g->nu); i++) {
 #if GEAR_FIXED_POINT
         const double s = v[k++] * (double)((uint64_t)1 << (GEAR_Q_SIG + g->hw_shift));
-        g->wv[i] = (int64_t)((s >= 0.0) ? s + 0.5 : s - 0.5);
+        g->wv[i + 1U] = (int64_t)((s >= 0.0) ? s + 0.5 : s - 0.5);
 #else
-        g->wv[i] = (gear_real_t)v[k++];
+        g->wv[i + 1U] = (gear_real_t)v[k++];
 #endif
     }
     return 0;

@@ -50,12 +50,14 @@ typedef struct {
 } gear_ctrl_out_t;
 
 typedef struct {
+    /* Field order: the step's scalars and the small SMC first, so that on Cortex-M every access
+     * of a step is one load with an immediate offset. */
     gear_mode_t mode;
-    gear_gpc_t gpc;
-    gear_smc_t smc;
     gear_real_t u_last_good;  /* held on a rejected input */
     uint32_t fault_count;     /* rejected inputs; only increases (reset keeps it) */
     uint32_t step_count;      /* steps taken (wraps after 2^32) */
+    gear_smc_t smc;
+    gear_gpc_t gpc;
 } gear_ctrl_t;
 
 /* Defaults: mode GPC, gear_gpc_default_cfg(), gear_smc_default_cfg(). */

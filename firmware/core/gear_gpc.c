@@ -1,6 +1,8 @@
 /* gear_gpc.c: GPC design (double, init only) and step (float or fixed). See gear_gpc.h. */
 #include "gear_gpc.h"
 
+#include "gear_step_inl.h"
+
 #include <stddef.h>
 #include <string.h>
 
@@ -112,11 +114,22 @@ static int gpc_check(const gear_gpc_cfg_t *cfg, unsigned *n1)
     return 0;
 }
 
+/* The init-time workspace, at file scope instead of on the stack: gear_gpc_init's design
+ * (1.6 KB of doubles) and the Cholesky factor. Before, these ~2.1 KB sat on the stack during
+ * init, on top of the design's own arrays, and dominated the images' stack bound (init runs on
+ * the main stack). Consequence: gear_gpc_init and gear_gpc_design are NOT reentrant (call them
+ * from one thread at a time, as the images and tests do); the step functions never touch it. */
+static struct {
+    gear_gpc_design_t ds;                          /* gear_gpc_init */
+    double l[GEAR_GPC_NU_MAX][GEAR_GPC_NU_MAX];    /* gpc_spd_inverse */
+} gpc_ws;
+
 /* Cholesky inverse of the symmetric n x n matrix h (overwritten by its inverse).
  * Returns -GEAR_ESINGULAR unless h is positive definite with a sane condition. */
 static int gpc_spd_inverse(double h[GEAR_GPC_NU_MAX][GEAR_GPC_NU_MAX], unsigned n)
 {
-    double l[GEAR_GPC_NU_MAX][GEAR_GPC_NU_MAX] = {{0.0}};
+    double (*l)[GEAR_GPC_NU_MAX] = gpc_ws.l;
+    memset(gpc_ws.l, 0, sizeof(gpc_ws.l));
     double dmax = 0.0;
     for (unsigned i = 0U; i < n; i++) {
         dmax = (h[i][i] > dmax) ? h[i][i] : dmax;
@@ -380,23 +393,23 @@ int gear_gpc_init(gear_gpc_t *g, const gear_gpc_cfg_t *cfg)
     if (g == NULL) {
         return -GEAR_EINVAL;
     }
-    gear_gpc_design_t ds;
-    const int rc = gear_gpc_design(cfg, &ds);
+    gear_gpc_design_t *const dsp = &gpc_ws.ds; /* file scope: see gpc_ws */
+    const int rc = gear_gpc_design(cfg, dsp);
     if (rc != 0) {
         return rc;
     }
-    const unsigned nu = ds.nu;
+    const unsigned nu = dsp->nu;
     const unsigned nc = (cfg->constrained != 0U) ? 2U * nu : 0U;
     double s_norm[GEAR_GPC_NC_MAX];
     for (unsigned c = 0U; c < nc; c++) {
-        const double pcc = gpc_pair(&ds, nu, c, c);
+        const double pcc = gpc_pair(dsp, nu, c, c);
         if (!(pcc > 0.0)) {
             return -GEAR_ESINGULAR;
         }
         s_norm[c] = gpc_sqrt(pcc);
     }
     /* Gains per row in the transposed-form layout [kw, kdy0, kdu0, kdy1, kdu1, ...]. */
-    const unsigned nlag = (ds.ndy > ds.ndu) ? ds.ndy : ds.ndu;
+    const unsigned nlag = (dsp->ndy > dsp->ndu) ? dsp->ndy : dsp->ndu;
     const unsigned nk = 1U + 2U * nlag;
     const unsigned nrows = (nc > 0U) ? nu : 1U;
 #if GEAR_FIXED_POINT
@@ -405,7 +418,7 @@ int gear_gpc_init(gear_gpc_t *g, const gear_gpc_cfg_t *cfg)
     for (unsigned i = 0U; i < nu; i++) {
         double vmax = 0.0;
         for (unsigned j = 0U; j < nk; j++) {
-            const double v = gpc_abs(gpc_gain(&ds, i, j));
+            const double v = gpc_abs(gpc_gain(dsp, i, j));
             vmax = (v > vmax) ? v : vmax;
         }
         const unsigned sh = gpc_shift_for(vmax, 28U); /* gear_num.h: mantissa < 2^28 */
@@ -418,7 +431,7 @@ int gear_gpc_init(gear_gpc_t *g, const gear_gpc_cfg_t *cfg)
     double imax = 0.0;
     for (unsigned c = 0U; c < nc; c++) {
         for (unsigned i = 0U; i < nu; i++) {
-            const double h = gpc_abs(gpc_hw(&ds, nu, c, i) / s_norm[c]);
+            const double h = gpc_abs(gpc_hw(dsp, nu, c, i) / s_norm[c]);
             hmax = (h > hmax) ? h : hmax;
         }
         imax = (1.0 / s_norm[c] > imax) ? 1.0 / s_norm[c] : imax;
@@ -443,26 +456,32 @@ int gear_gpc_init(gear_gpc_t *g, const gear_gpc_cfg_t *cfg)
     for (unsigned i = 0U; i < nu; i++) {
         g->shift[i] = shift[i];
         for (unsigned j = 0U; j < nk; j++) {
-            g->k[i][j] = gpc_mant(gpc_gain(&ds, i, j), shift[i]);
+            g->k[i][j] = gpc_mant(gpc_gain(dsp, i, j), shift[i]);
         }
+    }
+    if (shift[0] <= 31U) {
+        g->half0 = (uint32_t)1 << (shift[0] - 1U);
+        g->shc0 = (uint8_t)(32U - shift[0]);
     }
     g->hw_shift = (uint8_t)hw_shift;
     g->inv_s_shift = (uint8_t)inv_s_shift;
+    g->hw_half = (hw_shift > 0U) ? ((int64_t)1 << (hw_shift - 1U)) : 0;
+    g->inv_s_half = (inv_s_shift > 0U) ? ((int64_t)1 << (inv_s_shift - 1U)) : 0;
     for (unsigned c = 0U; c < nc; c++) {
         for (unsigned i = 0U; i < nu; i++) {
-            g->hw[c][i] = gpc_mant(gpc_hw(&ds, nu, c, i) / s_norm[c], hw_shift);
+            g->hw[c][i] = gpc_mant(gpc_hw(dsp, nu, c, i) / s_norm[c], hw_shift);
         }
         g->inv_s[c] = gpc_mant(1.0 / s_norm[c], inv_s_shift);
     }
 #else
     for (unsigned i = 0U; i < nu; i++) {
         for (unsigned j = 0U; j < nk; j++) {
-            g->k[i][j] = (gear_real_t)gpc_gain(&ds, i, j);
+            g->k[i][j] = (gear_real_t)gpc_gain(dsp, i, j);
         }
     }
     for (unsigned c = 0U; c < nc; c++) {
         for (unsigned i = 0U; i < nu; i++) {
-            g->hw[c][i] = (gear_real_t)(gpc_hw(&ds, nu, c, i) / s_norm[c]);
+            g->hw[c][i] = (gear_real_t)(gpc_hw(dsp, nu, c, i) / s_norm[c]);
         }
         g->inv_s[c] = (gear_real_t)(1.0 / s_norm[c]);
     }
@@ -482,49 +501,122 @@ void gear_gpc_reset(gear_gpc_t *g)
     memset(g->mu, 0, sizeof(g->mu));
     memset(g->wv, 0, sizeof(g->wv));
     g->primed = 0U;
+    gpc_update_fast(g);
 }
 
+/* Unrolling (and the constant-nu copy of the sweeps below) pays in the float build, whose
+ * multipliers and prefix sums then live in FPU registers. Not in the fixed build: its int64
+ * sums stay in memory either way, and the unrolled 64-bit code would not fit the Cortex-M0
+ * image's 32 KiB of flash (it grew by 6 KB). */
+#if defined(__GNUC__) && !defined(__clang__) && !GEAR_FIXED_POINT
+#define GPC_UNROLL _Pragma("GCC unroll 8")
+#else
+#define GPC_UNROLL
+#endif
+#define GPC_QP_SPECIALISE (!GEAR_FIXED_POINT)
+
+/* One coordinate of Hildreth's method: constraint c, whose value a_c' v is av; updates mu[c]
+ * and, when it moves, the prefix sums wv[1..nu] (wv[0] = 0 is a sentinel, so a du row's value
+ * wv[c+1] - wv[c] needs no branch for c = 0). */
 #if GEAR_FIXED_POINT
-/* Signals entering a gain product are clamped to +-8 units (2^30 in Q27): with mantissas
- * below 2^28 a product is below 2^58 and the three of a row update below 2^60. */
-#define SIG_CLAMP ((int64_t)1 << 30)
-
-static int32_t gpc_clamp_sig(int64_t v) { return (int32_t)((v > SIG_CLAMP) ? SIG_CLAMP : ((v < -SIG_CLAMP) ? -SIG_CLAMP : v)); }
-
-/* Row i of the transposed-form law; advances the row's states. */
-static inline int32_t gpc_row(gear_gpc_t *g, unsigned i, int32_t e, int32_t dy, int32_t da)
+static GEAR_ALWAYS_INLINE void gpc_coord(const gear_gpc_t *restrict g, int64_t *restrict wv, int32_t *restrict mu,
+                                         const int32_t *restrict z, const int32_t *restrict lo,
+                                         const int32_t *restrict hi, unsigned c, int64_t av, unsigned nu,
+                                         bool *restrict converged)
 {
-    const int32_t *k = g->k[i];
-    int32_t *st = g->st[i];
-    const unsigned sh = g->shift[i];
-    const unsigned ns = (unsigned)g->nlag - 1U;
-    const int64_t acc = (int64_t)k[0] * e + (int64_t)k[1] * dy + (int64_t)k[2] * da;
-    const int64_t du = gear_rshift_round_hu(acc, sh) + st[0]; /* st[0] = 0 when ns = 0 */
-    const int32_t *kj = &k[3];
-    for (unsigned j = 0U; j < ns; j++, kj += 2) {
-        const int64_t t = (int64_t)kj[0] * dy + (int64_t)kj[1] * da;
-        st[j] = gear_sat32(gear_rshift_round_hu(t, sh) + st[j + 1U]); /* st[ns] = 0 */
+    /* gear_rshift_round_hu twice, with the rounding terms precomputed and the 32-bit-core shift */
+    const int64_t t = gpc_asr(gpc_asr(av + g->hw_half, g->hw_shift) * g->inv_s[c] + g->inv_s_half, g->inv_s_shift);
+    const int64_t r = (int64_t)z[c] - t + mu[c];
+    const int64_t nm = (r > hi[c]) ? r - hi[c] : ((r < lo[c]) ? r - lo[c] : 0);
+    const int32_t nmc = gpc_clamp_sig(nm); /* |mu| <= 2^30 keeps wv below 2^62 */
+    const int32_t dl = nmc - mu[c];
+    if (dl != 0) {
+        const int32_t *restrict h = g->hw[c];
+        GPC_UNROLL
+        for (unsigned i = 0U; i < nu; i++) {
+            wv[i + 1U] += (int64_t)dl * h[i];
+        }
+        mu[c] = nmc;
+        /* a few LSB of wobble from the rounding count as converged */
+        *converged = *converged && (dl <= 4) && (dl >= -4);
     }
-    return gear_sat32(du);
 }
 #else
-static inline gear_real_t gpc_row(gear_gpc_t *g, unsigned i, gear_real_t e, gear_real_t dy, gear_real_t da)
+static GEAR_ALWAYS_INLINE void gpc_coord(const gear_gpc_t *restrict g, gear_real_t *restrict wv,
+                                         gear_real_t *restrict mu, const gear_real_t *restrict z,
+                                         const gear_real_t *restrict lo, const gear_real_t *restrict hi, unsigned c,
+                                         gear_real_t av, unsigned nu, bool *restrict converged)
 {
-    const gear_real_t *k = g->k[i];
-    gear_real_t *st = g->st[i];
-    const unsigned ns = (unsigned)g->nlag - 1U;
-    const gear_real_t du = k[0] * e + k[1] * dy + k[2] * da + st[0]; /* st[0] = 0 when ns = 0 */
-    const gear_real_t *kj = &k[3];
-    for (unsigned j = 0U; j < ns; j++, kj += 2) {
-        st[j] = kj[0] * dy + kj[1] * da + st[j + 1U]; /* st[ns] = 0: the sentinel */
+    const gear_real_t r = z[c] - av * g->inv_s[c] + mu[c];
+    const gear_real_t nm = (r > hi[c]) ? r - hi[c] : ((r < lo[c]) ? r - lo[c] : (gear_real_t)0);
+    const gear_real_t dl = nm - mu[c];
+    if ((dl > (gear_real_t)0) || (dl < (gear_real_t)0)) {
+        const gear_real_t *restrict h = g->hw[c];
+        GPC_UNROLL
+        for (unsigned i = 0U; i < nu; i++) {
+            wv[i + 1U] += dl * h[i];
+        }
+        mu[c] = nm;
+        /* 1e-7 in normalised units (s_c ~ 3): ~3e-7 torque, far below one LSB */
+        *converged = *converged && (dl <= (gear_real_t)1e-7) && (dl >= (gear_real_t)-1e-7);
     }
-    return du;
 }
 #endif
 
-static gear_real_t gpc_clamp(gear_real_t v, gear_real_t lim)
+/* The sweeps of Hildreth's method (at most g->qp_iter_max), on local copies of the multipliers
+ * and prefix sums (no aliasing with g, so they stay in registers where the target has enough).
+ * Inlined with a constant nu for the default horizon: the loops then unroll completely. The du
+ * rows and the u-level rows are two loops, so no coordinate tests which kind it is. */
+#if GEAR_FIXED_POINT
+typedef int64_t gpc_acc_t;
+#else
+typedef gear_real_t gpc_acc_t;
+#endif
+static GEAR_ALWAYS_INLINE uint16_t gpc_sweeps(gear_gpc_t *g, const gear_real_t *z, const gear_real_t *lo,
+                                              const gear_real_t *hi, unsigned nu, bool *converged_out)
 {
-    return (v > lim) ? lim : ((v < -lim) ? -lim : v);
+#if GEAR_FIXED_POINT
+    /* In place: local int64 copies would not fit the core registers, and GCC moves spilled
+     * 64-bit values through the FPU's d registers on Cortex-M4, which the fixed build's step must
+     * not touch (tests/test_arm_images.py). */
+    gpc_acc_t *restrict wv = g->wv;
+    gear_real_t *restrict mu = g->mu;
+#else
+    gpc_acc_t wv[GEAR_GPC_NU_MAX + 1U];
+    gear_real_t mu[GEAR_GPC_NC_MAX];
+    wv[0] = 0;
+    GPC_UNROLL
+    for (unsigned i = 0U; i < nu; i++) {
+        wv[i + 1U] = g->wv[i + 1U];
+        mu[i] = g->mu[i];
+        mu[nu + i] = g->mu[nu + i];
+    }
+#endif
+    const uint16_t it_max = g->qp_iter_max;
+    uint16_t it = 0U;
+    bool converged = false;
+    while ((it < it_max) && !converged) {
+        it++;
+        converged = true;
+        GPC_UNROLL
+        for (unsigned c = 0U; c < nu; c++) { /* |du(t+c)|: a_c' v = v_c */
+            gpc_coord(g, wv, mu, z, lo, hi, c, wv[c + 1U] - wv[c], nu, &converged);
+        }
+        GPC_UNROLL
+        for (unsigned c = 0U; c < nu; c++) { /* |u(t+c)|: a' v = v_0 + ... + v_c */
+            gpc_coord(g, wv, mu, z, lo, hi, nu + c, wv[c + 1U], nu, &converged);
+        }
+    }
+#if !GEAR_FIXED_POINT
+    GPC_UNROLL
+    for (unsigned i = 0U; i < nu; i++) {
+        g->wv[i + 1U] = wv[i + 1U];
+        g->mu[i] = mu[i];
+        g->mu[nu + i] = mu[nu + i];
+    }
+#endif
+    *converged_out = converged;
+    return it;
 }
 
 /* Hildreth's method on the normalised two-sided constraints lo_c <= a_c' U / s_c <= hi_c;
@@ -583,64 +675,30 @@ GPC_NOINLINE static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, 
         hi[c] *= g->inv_s[c];
 #endif
     }
-    gear_real_t *mu = g->mu;
-    uint16_t it = 0U;
     bool converged = false;
-    while ((it < g->qp_iter_max) && !converged) {
-        it++;
-        converged = true;
-        for (unsigned c = 0U; c < nc; c++) {
-            /* a_c' v: v_c = wv_c - wv_{c-1} for a du row, wv_{c-nu} for a u-level row */
-#if GEAR_FIXED_POINT
-            int64_t *wv = g->wv;
-            const int64_t av = (c < nu) ? ((c > 0U) ? wv[c] - wv[c - 1U] : wv[0]) : wv[c - nu];
-            const int64_t t = gear_rshift_round_hu(gear_rshift_round_hu(av, g->hw_shift) * g->inv_s[c],
-                                                   g->inv_s_shift);
-            const int64_t r = (int64_t)z[c] - t + mu[c];
-            const int64_t nm = (r > hi[c]) ? r - hi[c] : ((r < lo[c]) ? r - lo[c] : 0);
-            const int32_t nmc = gpc_clamp_sig(nm); /* |mu| <= 2^30 keeps wv below 2^62 */
-            const int32_t dl = nmc - mu[c];
-            if (dl != 0) {
-                const int32_t *h = g->hw[c];
-                for (unsigned i = 0U; i < nu; i++) {
-                    wv[i] += (int64_t)dl * h[i];
-                }
-                mu[c] = nmc;
-                /* a few LSB of wobble from the rounding count as converged */
-                converged = converged && (dl <= 4) && (dl >= -4);
-            }
-#else
-            gear_real_t *wv = g->wv;
-            const gear_real_t av = (c < nu) ? ((c > 0U) ? wv[c] - wv[c - 1U] : wv[0]) : wv[c - nu];
-            const gear_real_t r = z[c] - av * g->inv_s[c] + mu[c];
-            const gear_real_t nm = (r > hi[c]) ? r - hi[c] : ((r < lo[c]) ? r - lo[c] : (gear_real_t)0);
-            const gear_real_t dl = nm - mu[c];
-            if ((dl > (gear_real_t)0) || (dl < (gear_real_t)0)) {
-                const gear_real_t *h = g->hw[c];
-                for (unsigned i = 0U; i < nu; i++) {
-                    wv[i] += dl * h[i];
-                }
-                mu[c] = nm;
-                /* 1e-7 in normalised units (s_c ~ 3): ~3e-7 torque, far below one LSB */
-                converged = converged && (dl <= (gear_real_t)1e-7) && (dl >= (gear_real_t)-1e-7);
-            }
-#endif
-        }
+    uint16_t it;
+#if GPC_QP_SPECIALISE
+    if (nu == 5U) {
+        it = gpc_sweeps(g, z, lo, hi, 5U, &converged); /* the default horizon, unrolled */
+    } else {
+        it = gpc_sweeps(g, z, lo, hi, nu, &converged);
     }
+#else
+    it = gpc_sweeps(g, z, lo, hi, nu, &converged);
+#endif
     *iterations = it;
     *capped = (uint8_t)!converged;
 #if GEAR_FIXED_POINT
-    return gear_sat32((int64_t)ustar[0] - gear_rshift_round_hu(g->wv[0], g->hw_shift));
+    return gear_sat32((int64_t)ustar[0] - gear_rshift_round_hu(g->wv[1], g->hw_shift));
 #else
-    return ustar[0] - g->wv[0];
+    return ustar[0] - g->wv[1];
 #endif
 }
 
-/* The constrained rest of a step: the other rows of the law, the QP, the clips, info. A
- * separate (tail-called) function, so the unconstrained step needs no stack frame. */
-GPC_NOINLINE static gear_real_t gpc_step_constrained(gear_gpc_t *g, gear_real_t du_unc, gear_real_t e,
-                                                     gear_real_t dy, gear_real_t da, gear_real_t u_applied,
-                                                     gear_gpc_info_t *info)
+/* The constrained rest of a step: the other rows of the law, the QP, the clips. A separate
+ * function (called from gpc_step_inl), so the unconstrained step needs no stack frame. */
+gear_real_t gear_gpc_step_qp_(gear_gpc_t *g, gear_real_t du_unc, gear_real_t e, gear_real_t dy, gear_real_t da,
+                              gear_real_t u_applied)
 {
     gear_real_t ustar[GEAR_GPC_NU_MAX];
     ustar[0] = du_unc;
@@ -656,51 +714,25 @@ GPC_NOINLINE static gear_real_t gpc_step_constrained(gear_gpc_t *g, gear_real_t 
     const gear_real_t u_raw = u_applied + du;
 #endif
     const gear_real_t u = gpc_clamp(u_raw, g->u_max);
-    if (info != NULL) {
-        info->du_unc = du_unc;
-        info->iterations = it;
-        info->capped = capped;
-        info->saturated = (uint8_t)((u > u_raw) || (u < u_raw) || (du > du_unc) || (du < du_unc));
-    }
+    const bool sat = (u > u_raw) || (u < u_raw) || (du > du_unc) || (du < du_unc);
+    g->qp_iterations = it;
+    g->qp_flags = (uint16_t)((sat ? GEAR_STEP_FLAG_SATURATED : 0U) | ((capped != 0U) ? GEAR_STEP_FLAG_QP_CAPPED : 0U) |
+                        ((it > 0U) ? GEAR_STEP_FLAG_QP_ACTIVE : 0U));
     return u;
 }
 
 gear_real_t gear_gpc_step(gear_gpc_t *g, gear_real_t x, gear_real_t y, gear_real_t w, gear_real_t u_applied,
                           gear_gpc_info_t *info)
 {
-    if (g->primed == 0U) {
-        /* First step after reset: no history; start from the applied u (bumpless). */
-        g->y_prev = y;
-        g->u_prev = u_applied;
-        g->primed = 1U;
+    uint16_t flags = 0U;
+    uint16_t it = 0U;
+    gear_real_t du_unc = 0;
+    const gear_real_t u = gpc_step_inl(g, x, y, w, u_applied, &flags, &it, &du_unc);
+    if (info != NULL) {
+        info->du_unc = du_unc;
+        info->iterations = it;
+        info->capped = (uint8_t)(((flags & GEAR_STEP_FLAG_QP_CAPPED) != 0U) ? 1U : 0U);
+        info->saturated = (uint8_t)(((flags & GEAR_STEP_FLAG_SATURATED) != 0U) ? 1U : 0U);
     }
-#if GEAR_FIXED_POINT
-    const int32_t e = gpc_clamp_sig((int64_t)w - gear_rshift_round_hu((int64_t)g->x_gain * x, GEAR_Q_SIG) - y);
-    const int32_t dy = gpc_clamp_sig((int64_t)y - g->y_prev);
-    const int32_t da = gpc_clamp_sig((int64_t)u_applied - g->u_prev);
-#else
-    const gear_real_t e = w - g->x_gain * x - y;
-    const gear_real_t dy = y - g->y_prev;
-    const gear_real_t da = u_applied - g->u_prev;
-#endif
-    g->y_prev = y;
-    g->u_prev = u_applied;
-    const gear_real_t du_unc = gpc_row(g, 0U, e, dy, da);
-    if (g->nc == 0U) {
-        /* the short path: the unconstrained law and the output clip */
-#if GEAR_FIXED_POINT
-        const int32_t uu = gear_add_sat(u_applied, du_unc);
-#else
-        const gear_real_t uu = u_applied + du_unc;
-#endif
-        const gear_real_t uc = gpc_clamp(uu, g->u_max);
-        if (info != NULL) {
-            info->du_unc = du_unc;
-            info->iterations = 0U;
-            info->capped = 0U;
-            info->saturated = (uint8_t)((uc > uu) || (uc < uu));
-        }
-        return uc;
-    }
-    return gpc_step_constrained(g, du_unc, e, dy, da, u_applied, info);
+    return u;
 }

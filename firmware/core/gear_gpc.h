@@ -94,33 +94,39 @@ typedef struct {
  * applied increment), L = max(na, nb+d) - 1; k[i] = [kw, kdy[0], kdu[0], kdy[1], kdu[1], ...]
  * (zero-padded). With the paper's model and d = 0: 5 multiply-adds, one state. */
 typedef struct {
+    /* Field order: what the unconstrained step reads comes first, so that on Cortex-M every
+     * access is one load with an immediate offset (VLDR reaches 1020 bytes). */
     uint8_t nu, nlag;  /* nlag = max(na, nb + d) */
     uint8_t nrows;     /* rows kept up to date: 1, or nu when constrained */
     uint8_t nc;        /* 2*nu when constrained, else 0 */
+    uint8_t primed;    /* 0 until the first step after reset */
+    uint8_t fast;      /* primed, unconstrained, nlag = 2: the specialised step applies */
     uint16_t qp_iter_max;
     gear_real_t u_max, du_max, x_gain;
+    gear_real_t y_prev;
+    gear_real_t u_prev;                                    /* last applied u */
+    gear_real_t st[GEAR_GPC_NU_MAX][GEAR_GPC_NST_MAX + 1]; /* st[i][L] stays 0 (sentinel) */
 #if GEAR_FIXED_POINT
-    int32_t k[GEAR_GPC_NU_MAX][GEAR_GPC_NK_MAX];     /* mantissas, value = m * 2^-shift[i] */
+    uint32_t half0;    /* 2^(shift[0]-1): row 0's rounding, when shift[0] <= 31 (else 0) */
+    uint8_t shc0;      /* 32 - shift[0], for the fast path's 32-bit shift (shift[0] <= 31) */
     uint8_t shift[GEAR_GPC_NU_MAX];
+    int32_t k[GEAR_GPC_NU_MAX][GEAR_GPC_NK_MAX];     /* mantissas, value = m * 2^-shift[i] */
     int32_t hw[GEAR_GPC_NC_MAX][GEAR_GPC_NU_MAX];    /* prefix sums of H^-1 a_c / s_c, 2^-hw_shift */
     int32_t inv_s[GEAR_GPC_NC_MAX];                  /* 1 / s_c, value = m * 2^-inv_s_shift */
     uint8_t hw_shift, inv_s_shift;
+    int64_t hw_half, inv_s_half;                     /* 2^(shift-1): the QP's rounding terms */
 #else
     gear_real_t k[GEAR_GPC_NU_MAX][GEAR_GPC_NK_MAX];
     gear_real_t hw[GEAR_GPC_NC_MAX][GEAR_GPC_NU_MAX]; /* prefix sums over i of (H^-1 a_c / s_c)_i */
     gear_real_t inv_s[GEAR_GPC_NC_MAX];               /* 1 / s_c, s_c = sqrt(a_c' H^-1 a_c) */
 #endif
-    /* memory */
-    gear_real_t st[GEAR_GPC_NU_MAX][GEAR_GPC_NST_MAX + 1]; /* st[i][L] stays 0 (sentinel) */
-    gear_real_t y_prev;
-    gear_real_t u_prev;                              /* last applied u */
+    uint16_t qp_flags, qp_iterations;                /* the last constrained step's result */
     gear_real_t mu[GEAR_GPC_NC_MAX];                 /* QP multipliers (warm start) */
 #if GEAR_FIXED_POINT
-    int64_t wv[GEAR_GPC_NU_MAX];                     /* exact sum_c mu_c * hw[c] (Q27 + hw_shift) */
+    int64_t wv[GEAR_GPC_NU_MAX + 1];                 /* exact sum_c mu_c * hw[c] (Q27 + hw_shift) */
 #else
-    gear_real_t wv[GEAR_GPC_NU_MAX];                 /* prefix sums of v = H^-1 A' D mu */
-#endif
-    uint8_t primed;                                  /* 0 until the first step after reset */
+    gear_real_t wv[GEAR_GPC_NU_MAX + 1];             /* prefix sums of v = H^-1 A' D mu */
+#endif                                               /* (wv[0] = 0: sentinel; sums in 1..nu) */
 } gear_gpc_t;
 
 /* Per-step result details. */
@@ -139,6 +145,9 @@ void gear_gpc_default_cfg(gear_gpc_cfg_t *cfg);
 /* Validates cfg and computes the design in double. Returns 0, -GEAR_EINVAL (cfg out of range),
  * -GEAR_ESINGULAR (G^T G + lambda I not positive definite). O(N2*(Nu^2 + na + nb + d) + Nu^3). */
 int gear_gpc_design(const gear_gpc_cfg_t *cfg, gear_gpc_design_t *out);
+/* Not reentrant (gear_gpc_design and gear_gpc_init): they share a file-scope workspace of
+ * about 2.1 KB (the design and the Cholesky factor) instead of putting it on the stack; call
+ * them from one thread at a time. The step and reset functions are reentrant per instance. */
 
 /* Designs and loads gains and QP data, then resets the memory. Returns 0, -GEAR_EINVAL,
  * -GEAR_ESINGULAR or -GEAR_ERANGE (a gain does not fit the fixed-point format); on any error

@@ -17,11 +17,11 @@
  *     that is 3.4e-5 > one torque LSB (1e-5), at Q4.27 it is 4.3e-6. Every sum and product is
  *     formed in int64 and saturated back with gear_sat32() - never wrapped.
  *   GPC gains (int32 mantissa, per-row exponent chosen at init, see gear_gpc.c): mantissa
- *     < 2^28 and signals clamped to +-8 units (2^30) before a product, so a product is < 2^58
- *     and the three of one update < 2^60; the transposed-form states are Q4.27, saturated.
+ *     < 2^28 and signals saturated to int32 before a product, so a product is < 2^59 and the
+ *     three of one update < 2^60.6; the transposed-form states are Q4.27, saturated.
  *   QP (gear_gpc.c): multipliers clamped to 2^30, prefix-sum rows < 2^28, so the int64
  *     accumulators sum_c mu_c * hw_c stay below 16 * 2^58 = 2^62 and are exact.
- *   SMC (gear_smc.c): 1/phi in Q11.20, |x| clamped to 6 before x^3 (x^3 < 2^62 in Q27).
+ *   SMC (gear_step_inl.h): 1/phi in Q11.20, |x| clamped to 6, k3*x*(x^2 - 1) in Q51 (< 2^58.7).
  *
  * Conversions to and from the CAN raw counts (1e-5 per count, int32) are integer-only in the
  * fixed build, so the application layer needs no floating point there.
@@ -105,18 +105,30 @@ static inline int64_t gear_rshift_round(int64_t v, unsigned sh)
     return -(int64_t)(((uint64_t)(-v) + half) >> sh);
 }
 
-/* v / 2^sh rounded to nearest, ties up (towards +inf), branch-free for hot loops: the bias
- * 2^62 makes the shifted value non-negative, so only unsigned shifts are used.
- * Precondition: 0 < sh < 62, |v| < 2^62. */
+/* v / 2^sh rounded to nearest, ties up (towards +inf), branch-free for hot loops:
+ * floor((v + 2^(sh-1)) / 2^sh). Uses the arithmetic right shift of a negative int64 that GCC and
+ * Clang define (C11 6.5.7p5: implementation-defined, checked below), which is one instruction
+ * pair on Cortex-M and x86; the earlier 2^62-bias form gave the same result with two more
+ * 64-bit additions. Precondition: 0 < sh < 63, |v| < 2^62. */
+#ifndef __cplusplus
+_Static_assert((((int64_t)-5) >> 1) == (int64_t)-3, "the core needs an arithmetic right shift of int64");
+_Static_assert((((int32_t)-5) >> 1) == (int32_t)-3, "the core needs an arithmetic right shift of int32");
+#endif
 static inline int64_t gear_rshift_round_hu(int64_t v, unsigned sh)
 {
-    const uint64_t bias = (uint64_t)1 << 62;
-    return (int64_t)((((uint64_t)v + bias) + ((uint64_t)1 << (sh - 1U))) >> sh) - (int64_t)(bias >> sh);
+    return (v + ((int64_t)1 << (sh - 1U))) >> sh;
 }
 
-/* Saturating add and subtract of two int32 values. */
+/* Saturating add and subtract of two int32 values. On a core with the DSP extension
+ * (Cortex-M4) these are the single QADD / QSUB instructions (ACLE), with the same results. */
+#if defined(__ARM_FEATURE_DSP) && (__ARM_FEATURE_DSP == 1)
+#include <arm_acle.h>
+static inline int32_t gear_add_sat(int32_t a, int32_t b) { return __qadd(a, b); }
+static inline int32_t gear_sub_sat(int32_t a, int32_t b) { return __qsub(a, b); }
+#else
 static inline int32_t gear_add_sat(int32_t a, int32_t b) { return gear_sat32((int64_t)a + (int64_t)b); }
 static inline int32_t gear_sub_sat(int32_t a, int32_t b) { return gear_sat32((int64_t)a - (int64_t)b); }
+#endif
 
 /* (a * b) / 2^sh, rounded and saturated: a product of two Q numbers back to a Q format. */
 static inline int32_t gear_mul_q(int32_t a, int32_t b, unsigned sh)

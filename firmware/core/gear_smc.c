@@ -1,6 +1,8 @@
 /* gear_smc.c: sliding mode controller, see gear_smc.h for the law and its bounds. */
 #include "gear_smc.h"
 
+#include "gear_step_inl.h"
+
 #include <stddef.h>
 
 void gear_smc_default_cfg(gear_smc_cfg_t *cfg)
@@ -65,100 +67,12 @@ int gear_smc_init(gear_smc_t *s, const gear_smc_cfg_t *cfg)
 
 void gear_smc_reset(gear_smc_t *s) { (void)s; }
 
-#if GEAR_FIXED_POINT
-
-#define Q1 ((int64_t)1 << GEAR_Q_SIG)
-
-/* Switching function of v = s/phi in Q24 (|v| may exceed 1); result in [-1, 1] (Q24). */
-static int32_t smc_switch(gear_smc_law_t law, int64_t v)
-{
-    switch (law) {
-    case GEAR_SMC_SIGN:
-        return (v > 0) ? (int32_t)Q1 : ((v < 0) ? -(int32_t)Q1 : 0);
-    case GEAR_SMC_TANH: {
-        if (v >= 3 * Q1) {
-            return (int32_t)Q1;
-        }
-        if (v <= -3 * Q1) {
-            return -(int32_t)Q1;
-        }
-        const int64_t v2 = gear_rshift_round(v * v, GEAR_Q_SIG); /* <= 9 * 2^27 */
-        const int64_t num = v * (27 * Q1 + v2);                   /* Q54, < 2^60.8 */
-        const int64_t den = 27 * Q1 + 9 * v2;                     /* Q27, > 0 */
-        const int64_t half = den / 2;
-        return (int32_t)((num >= 0) ? (num + half) / den : (num - half) / den);
-    }
-    case GEAR_SMC_SAT:
-    default:
-        return (int32_t)((v > Q1) ? Q1 : ((v < -Q1) ? -Q1 : v));
-    }
-}
-
 gear_real_t gear_smc_step(const gear_smc_t *s, gear_real_t x, gear_real_t y, uint8_t *saturated)
 {
-    /* |x| <= 6: x^2 < 2^32.2 and x^3 < 2^61.8 in Q27, exact in int64. */
-    const int32_t xc = gear_clamp_sym32(x, (int32_t)(6 * Q1));
-    const int64_t x2 = gear_rshift_round((int64_t)xc * xc, GEAR_Q_SIG);
-    const int64_t x3 = gear_rshift_round(x2 * xc, GEAR_Q_SIG);
-    const int32_t sv = gear_add_sat(y, gear_mul_q(s->lambda, x, GEAR_Q_SIG));
-    const int64_t v = gear_rshift_round((int64_t)sv * s->inv_phi, 20U); /* Q27, |v| < 2^38 */
-    const int32_t sw = smc_switch(s->law, v);
-    /* u = c_y*y - k3*x + k3*x^3 - k*sw in Q54: |c_y*y| < 2^61.3, |k3*x| < 2^58,
-     * |k3*(x^3 >> 27)*2^27| < 2^61.8 (k3 <= 1), |k*sw| < 2^57.3: the sum stays below 2^63. */
-    const int64_t cubic = gear_rshift_round((int64_t)s->k3 * x3, GEAR_Q_SIG); /* Q27, < 2^34.8 */
-    const int64_t acc = (int64_t)s->c_y * y - (int64_t)s->k3 * xc - (int64_t)s->k * sw;
-    const int64_t u64 = gear_rshift_round(acc, GEAR_Q_SIG) + cubic;
-    const int32_t u = gear_sat32(u64);
-    const int32_t uc = gear_clamp_sym32(u, s->u_max);
+    uint16_t flags = 0U;
+    const gear_real_t u = smc_step_inl(s, x, y, &flags);
     if (saturated != NULL) {
-        *saturated = (uint8_t)(uc != u);
+        *saturated = (uint8_t)((flags != 0U) ? 1U : 0U);
     }
-    return uc;
+    return u;
 }
-
-#else /* floating point */
-
-static gear_real_t smc_switch(gear_smc_law_t law, gear_real_t v)
-{
-    const gear_real_t one = (gear_real_t)1;
-    switch (law) {
-    case GEAR_SMC_SIGN:
-        return (v > (gear_real_t)0) ? one : ((v < (gear_real_t)0) ? -one : (gear_real_t)0);
-    case GEAR_SMC_TANH: {
-        /* The same rational approximation as the fixed build (gear_smc.h), not tanhf, so that
-         * both builds agree; |error| <= 0.0236. */
-        if (v >= (gear_real_t)3) {
-            return one;
-        }
-        if (v <= (gear_real_t)-3) {
-            return -one;
-        }
-        const gear_real_t v2 = v * v;
-        return v * ((gear_real_t)27 + v2) / ((gear_real_t)27 + (gear_real_t)9 * v2);
-    }
-    case GEAR_SMC_SAT:
-    default:
-        return (v > one) ? one : ((v < -one) ? -one : v);
-    }
-}
-
-gear_real_t gear_smc_step(const gear_smc_t *s, gear_real_t x, gear_real_t y, uint8_t *saturated)
-{
-    const gear_real_t sv = y + s->lambda * x;
-    const gear_real_t sw = smc_switch(s->law, sv * s->inv_phi);
-    const gear_real_t u = s->c_y * y - s->k3 * x + s->k3 * x * x * x - s->k * sw;
-    gear_real_t uc = u;
-    if (uc > s->u_max) {
-        uc = s->u_max;
-    } else if (uc < -s->u_max) {
-        uc = -s->u_max;
-    } else {
-        /* within limits (NaN is caught by gear_ctrl_step before it gets here) */
-    }
-    if (saturated != NULL) {
-        *saturated = (uint8_t)((uc > u) || (uc < u));
-    }
-    return uc;
-}
-
-#endif

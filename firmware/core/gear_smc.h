@@ -9,8 +9,9 @@
  * With |f_un| <= F (eq. 31: eps*(|f_m| + f_e*Omega_e^2) = 0.085 at f_e = 30) and k = F + zeta,
  * s*ds/dt <= -zeta*|s| outside the boundary layer |s| <= phi: s reaches it in <= |s0|/zeta.
  *
- * Fixed build: x clamped to +-6 (beyond the CAN frame's +-5.24) and x^3 formed in int64 (< 2^62
- * in Q27), the terms summed in int64 and saturated once; 1/phi is kept in Q11.20 (phi >= 0.01).
+ * Fixed build: x clamped to +-6 (beyond the CAN frame's +-5.24), the cubic written as
+ * (k3*x)*(x^2 - 1) with x^2 - 1 in Q24, the terms summed in int64 (Q54) and rounded and
+ * saturated once (gear_step_inl.h); 1/phi is kept in Q11.20 (phi >= 0.01).
  * tanh is the rational approximation t(v) = v*(27 + v^2)/(27 + 9*v^2), |v| <= 3,
  * t = sign(v) beyond; |t(v) - tanh(v)| <= 0.0236 for all v (max near |v| = 1.57). Both builds use the same
  * approximation, so float and fixed agree; GEAR_SMC_TANH is for comparison only.

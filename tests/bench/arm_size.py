@@ -266,7 +266,8 @@ def size_report(img: Image) -> SizeReport:
     isr_paths = [graph.depth(r) + frame for r in ISR_ROOTS if any(t.endswith(r) for t in graph.frame)]
     # Preemption levels in the application: SysTick (lowest), CAN (0x40), faults (above all).
     isr_total = sum(sorted(isr_paths, reverse=True)[:3])
-    core_objs = [o for o in img.objects.rglob("*.obj") if "/firmware/core/" in str(o).replace("__", "/")]
+    # The port compiles ../../core/*.c, which CMake puts under CMakeFiles/<image>.dir/__/__/core/.
+    core_objs = [o for o in img.objects.rglob("*.obj") if "/__/__/core/" in str(o)]
     core_static = 0
     for o in core_objs:
         for sec, size in section_sizes(o).items():

@@ -8,5 +8,7 @@ MEMORY
     RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 128K
     CCMRAM (rw) : ORIGIN = 0x10000000, LENGTH = 64K
 }
-GEAR_STACK_SIZE = DEFINED(GEAR_STACK_SIZE) ? GEAR_STACK_SIZE : 5120;
+/* 3 KiB: the static bound (./gear size) is about 2.5 KB since the GPC design workspace moved
+ * from the stack to a file-scope static (firmware/core/gear_gpc.c, gpc_ws); it was 5120. */
+GEAR_STACK_SIZE = DEFINED(GEAR_STACK_SIZE) ? GEAR_STACK_SIZE : 3072;
 INCLUDE gear_sections.ld
