@@ -46,6 +46,21 @@ def _float_or_inf(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
 
 
+def _tuning_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("controller tuning (default: the firmware's gear_ctrl_default_cfg)")
+    g.add_argument("--gpc-d", type=int, default=None, help="GPC model delay d in samples (default 0)")
+    g.add_argument("--gpc-lambda", type=float, default=None, help="GPC control weight (default 0.1)")
+    g.add_argument("--gpc-x-gain", type=float, default=None, help="GPC outer x loop, 0 = paper (default 0.2)")
+    g.add_argument("--smc-k", type=float, default=None, help="SMC reaching gain k (default 0.1)")
+    g.add_argument("--smc-phi", type=float, default=None, help="SMC boundary layer phi (default 0.02)")
+
+
+def _tuning(args: argparse.Namespace) -> dict[str, float]:
+    from sil.runner import TUNING_KEYS
+
+    return {k: getattr(args, k) for k in TUNING_KEYS if getattr(args, k, None) is not None}
+
+
 def _actuator_args(p: argparse.ArgumentParser) -> None:
     d = ActuatorParams()
     g = p.add_argument_group("actuator (tau units; one tau = 1 s on the rig, sample 0.01)")
@@ -111,6 +126,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     r.add_argument("--out", type=Path, required=True, help="output directory")
     _common_args(r)
     _actuator_args(r)
+    _tuning_args(r)
     r.set_defaults(func=cmd_run)
 
     d = subparsers.add_parser("demo", help="the paper's scenario for GPC and SMC over vcan, with the report")
@@ -127,6 +143,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     _common_args(d)
     _actuator_args(d)
+    _tuning_args(d)
     d.set_defaults(func=cmd_demo)
 
 
@@ -151,6 +168,7 @@ def _run_config(args: argparse.Namespace, controller: str, numeric: str, out: Pa
         stop_sending_at=kw.get("stop_sending_at"),
         integrator=_integrator(args),
         progress=not args.no_progress,
+        tuning=_tuning(args),
     )
 
 
@@ -171,6 +189,7 @@ def run_bus(cfg: Any, out: Path, build: Path, *, uml: bool) -> int:
     ]
     if cfg.mode == "lockstep":
         fw_args += ["--idle-timeout-s", "30"]
+    fw_args += cfg.firmware_tuning_args()
     fw = Firmware(binary, fw_args, stats_path=out / "firmware_stats.json", log_path=out / "firmware.log")
     try:
         Runner(cfg, out, fw, uml=uml).run()

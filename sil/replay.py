@@ -100,8 +100,21 @@ class Core:
         self.ctrl.set_memory(values)
 
 
-def load_core(numeric: str, build: Path | None = None, gpc_d: int | None = None) -> tuple[Any, Any]:
-    """The core library (sil/core_lib.py) and its default configuration, GPC d optionally changed."""
+#: RunConfig.tuning key -> (controller, field of gear_gpc_cfg_t / gear_smc_cfg_t in sil/core_lib.py)
+_TUNING_FIELDS = {
+    "gpc_d": ("gpc", "d"),
+    "gpc_lambda": ("gpc", "lambda_"),
+    "gpc_x_gain": ("gpc", "x_gain"),
+    "smc_k": ("smc", "k"),
+    "smc_phi": ("smc", "phi"),
+}
+
+
+def load_core(
+    numeric: str, build: Path | None = None, gpc_d: int | None = None, tuning: dict[str, float] | None = None
+) -> tuple[Any, Any]:
+    """The core library (sil/core_lib.py) and its default configuration with the run's tuning applied
+    as gear_fw applies its --gpc-* / --smc-* options (GPC d optionally changed on top)."""
     from sil.core_lib import Core as CoreLib
     from sil.core_lib import CoreError
 
@@ -110,6 +123,11 @@ def load_core(numeric: str, build: Path | None = None, gpc_d: int | None = None)
     except CoreError as exc:
         raise ReplayUnavailable(str(exc)) from None
     cfg = lib.default_config()
+    for key, value in (tuning or {}).items():
+        part, name = _TUNING_FIELDS[key]
+        setattr(getattr(cfg, part), name, int(value) if key == "gpc_d" else float(value))
+        if key == "gpc_d":
+            cfg.gpc.n1 = 0  # N1 = d + 1, as gear_fw sets it
     if gpc_d is not None:
         cfg.gpc.d = gpc_d
         cfg.gpc.n1 = 0  # N1 = d + 1
@@ -155,10 +173,11 @@ class Loop:
     reference: float = 0.0
     build: Path | None = None
     gpc_d: int | None = None
+    tuning: dict[str, float] = field(default_factory=dict)
     contract: Contract = field(default_factory=Contract)
 
     def __post_init__(self) -> None:
-        self.lib, self.cfg = load_core(self.numeric, self.build, self.gpc_d)
+        self.lib, self.cfg = load_core(self.numeric, self.build, self.gpc_d, self.tuning)
         self.plant = FastPlant(GearParams(f_e=self.f_e), self.integrator)
         self.mode_on = MODES[self.controller]
         self.engage_k = int(round(self.engage / SAMPLE_TIME))
@@ -210,6 +229,7 @@ class Loop:
             integrator=IntegratorConfig(**cfg["integrator"]),
             reference=cfg.get("reference", 0.0),
             build=build,
+            tuning=cfg.get("tuning", {}),
             **kw,
         )
 
@@ -335,9 +355,20 @@ def delay_comparison(out: Path, args: Any, *, delay: float) -> dict[str, Any]:
     integ = IntegratorConfig(method=args.method, substeps=args.substeps)
     rows = []
     traces = []
+    # The run's other tuning (lambda, x gain) stays; only d is compared.
+    tuning = {k: v for k in _TUNING_FIELDS if k != "gpc_d" and (v := getattr(args, k, None)) is not None}
     for d in sorted({0, d_right}):
         loop = Loop(
-            "gpc", args.numeric, 30.0, args.engage, act, args.apply_offset, integ, build=args.build, gpc_d=d
+            "gpc",
+            args.numeric,
+            30.0,
+            args.engage,
+            act,
+            args.apply_offset,
+            integ,
+            build=args.build,
+            gpc_d=d,
+            tuning=tuning,
         )
         tr = loop.run(n)
         w0 = max(args.engage, args.duration - 500.0)  # the last 500 tau, controller engaged

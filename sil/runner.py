@@ -66,6 +66,11 @@ class RunError(RuntimeError):
     """A run could not go on; the message is one line for the user. Logs so far are closed."""
 
 
+#: Controller settings that a run may change: the GPC's model delay d, control weight lambda (the
+#: paper's alpha) and outer x gain, the SMC's reaching gain k and boundary layer phi.
+TUNING_KEYS = ("gpc_d", "gpc_lambda", "gpc_x_gain", "smc_k", "smc_phi")
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """What to run. Times are in tau units (0.01 = one sample) unless the name says otherwise."""
@@ -84,6 +89,9 @@ class RunConfig:
     stop_sending_at: float | None = None  # real-time: stop the state frames here (safe-state test)
     integrator: IntegratorConfig = field(default_factory=IntegratorConfig)
     progress: bool = True
+    # Controller tuning passed to the firmware (gear_fw --gpc-d ...) and to the offline replay;
+    # keys from TUNING_KEYS, absent = the firmware's defaults (gear_ctrl_default_cfg).
+    tuning: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -109,6 +117,20 @@ class RunConfig:
             raise ParameterError(f"timeout_s must be in [0.001, 600] s, got {self.timeout_s!r}")
         if self.stop_sending_at is not None and not 0.0 <= self.stop_sending_at <= self.duration:
             raise ParameterError(f"stop_sending_at must be in [0, duration], got {self.stop_sending_at!r}")
+        for key, value in self.tuning.items():
+            if key not in TUNING_KEYS:
+                raise ParameterError(f"unknown controller tuning {key!r} (known: {', '.join(TUNING_KEYS)})")
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ParameterError(f"{key} must be a finite number >= 0, got {value!r}")
+            if key == "gpc_d" and value != int(value):
+                raise ParameterError(f"gpc_d must be a whole number of samples, got {value!r}")
+
+    def firmware_tuning_args(self) -> list[str]:
+        """The tuning as gear_fw options (the firmware checks the ranges at init)."""
+        out: list[str] = []
+        for key, value in self.tuning.items():
+            out += ["--" + key.replace("_", "-"), str(int(value)) if key == "gpc_d" else repr(float(value))]
+        return out
 
     @property
     def samples(self) -> int:

@@ -29,6 +29,8 @@ SCENARIOS = [("gpc", "float"), ("smc", "float"), ("gpc", "fixed"), ("smc", "fixe
 DURATION = 1000.0
 ENGAGE = 500.0
 RT_SECONDS = 20.0
+TUNED = {"gpc_d": 2, "gpc_lambda": 0.2}
+TUNED_DELAY = 0.0195  # tau: with the 0.0005 arrival offset the torque acts 2 samples late
 
 
 # ---------------------------------------------------------------- the batch (runs where vcan is)
@@ -36,15 +38,17 @@ RT_SECONDS = 20.0
 
 def _batch(out: Path, build: Path) -> None:
     sys.path.insert(0, str(ROOT))
+    from sil.actuator import ActuatorParams
     from sil.cmd_run import firmware_path
     from sil.runner import Firmware, RunConfig, RunError, Runner
 
     uml = os.environ.get("GEAR_SIL_BUS_CHILD") == "1"
     results: dict[str, Any] = {}
 
-    def fw(numeric: str, mode: str, d: Path) -> Firmware:
+    def fw(numeric: str, mode: str, d: Path, extra: list[str] | None = None) -> Firmware:
         d.mkdir(parents=True, exist_ok=True)
         args = ["--iface", "vcan0", "--mode", mode, "--stats", str(d / "firmware_stats.json"), "--quiet"]
+        args += extra or []
         return Firmware(firmware_path(build, numeric), args, d / "firmware_stats.json", d / "firmware.log")
 
     def attempt(name: str, cfg: RunConfig, firmware: Firmware | None) -> None:
@@ -62,6 +66,16 @@ def _batch(out: Path, build: Path) -> None:
         name = f"{ctrl}_{numeric}"
         cfg = RunConfig(controller=ctrl, numeric=numeric, duration=DURATION, engage=ENGAGE, progress=False)
         attempt(name, cfg, fw(numeric, "lockstep", out / name))
+    # Tuning over the bus: two samples of actuator delay, a GPC designed for them (d = 2, lambda 0.2).
+    cfg = RunConfig(
+        controller="gpc",
+        duration=DURATION,
+        engage=ENGAGE,
+        actuator=ActuatorParams(delay=TUNED_DELAY),
+        tuning=dict(TUNED),
+        progress=False,
+    )
+    attempt("gpc_tuned", cfg, fw("float", "lockstep", out / "gpc_tuned", cfg.firmware_tuning_args()))
     cfg = RunConfig(controller="smc", duration=RT_SECONDS, engage=1.0, mode="realtime", progress=False)
     attempt("realtime", cfg, fw("float", "realtime", out / "realtime"))
     cfg = RunConfig(
@@ -131,7 +145,7 @@ def _analyse(args: tuple[str, str]) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def metrics(batch: Path, build_dir: Path) -> dict[str, dict[str, Any]]:
-    names = [f"{c}_{n}" for c, n in SCENARIOS]
+    names = [f"{c}_{n}" for c, n in SCENARIOS] + ["gpc_tuned"]
     with ProcessPoolExecutor(max_workers=2) as pool:
         done = list(pool.map(_analyse, [(str(batch / n), str(build_dir)) for n in names]))
     return dict(zip(names, done, strict=True))
@@ -173,6 +187,20 @@ def test_scenario_chaos_before_and_controlled_after(
     # The firmware saw every frame: no rejection, no deadline miss.
     assert m["rejected_frames"] == 0
     assert m["counts"]["torque_bad_crc"] == 0
+
+
+def test_controller_tuning_reaches_the_firmware(batch: Path, metrics: dict[str, dict[str, Any]]) -> None:
+    """gear_fw --gpc-d 2 --gpc-lambda 0.2: the replay, built with the same tuning, reproduces every torque
+    count of the bus run (with the default design it could not), and the delayed loop is controlled."""
+    assert _results(batch)["gpc_tuned"]["error"] is None
+    m = metrics["gpc_tuned"]
+    assert m["config"]["tuning"] == TUNED
+    fw_log = (batch / "gpc_tuned" / "firmware.log").read_text()
+    assert "refused" not in fw_log, fw_log
+    lyap = m["lyapunov"]
+    assert lyap["replay_check"]["first_u_mismatch_sample"] == -1, lyap["replay_check"]
+    assert lyap["after"] < -0.03, lyap
+    assert m["orbit"]["r_max"] < 0.2, m["orbit"]
 
 
 @pytest.mark.parametrize("name", ["gpc_float", "smc_fixed"])

@@ -4,7 +4,10 @@
  *   gear_fw_float|gear_fw_fixed --iface vcan0 [--mode realtime|lockstep] [--cycles N]
  *       [--duration-s S] [--stats PATH] [--period-us 10000] [--prio 80] [--no-rt]
  *       [--phase-lead-us 500 | --no-phase-lock] [--stale-ms 100] [--idle-timeout-s 30] [--quiet]
+ *       [--gpc-d N] [--gpc-lambda L] [--gpc-x-gain G] [--smc-k K] [--smc-phi P]
  *
+ * The tuning options change gear_ctrl_default_cfg() before gear_app_init, which checks the ranges
+ * (a value out of range: a message and exit 3, nothing sent).
  * The numeric build is the binary (float or fixed, linked to gear_app_float / gear_app_fixed); the
  * controller (OFF, GPC, SMC) is selected at run time by the host's GearCommand frames, as on the
  * microcontroller (gear_app.h: the firmware starts OFF and sends the safe torque 0 until then).
@@ -77,6 +80,7 @@ typedef struct {
     uint32_t stale_ms;
     double idle_timeout_s; /* 0: wait forever */
     bool quiet;
+    gear_app_cfg_t app; /* gear_app_default_cfg() with the --gpc-* / --smc-* overrides */
 } fw_opts_t;
 
 typedef struct {
@@ -457,7 +461,9 @@ static int usage(const char *prog)
     fprintf(stderr,
             "usage: %s --iface IF [--mode realtime|lockstep] [--cycles N] [--duration-s S] [--stats PATH]\n"
             "       [--period-us US] [--prio P] [--no-rt] [--phase-lead-us US | --no-phase-lock]\n"
-            "       [--stale-ms MS] [--idle-timeout-s S] [--quiet]\n",
+            "       [--stale-ms MS] [--idle-timeout-s S] [--quiet]\n"
+            "       [--gpc-d N] [--gpc-lambda L] [--gpc-x-gain G] [--smc-k K] [--smc-phi P]\n"
+            "controller tuning: defaults of gear_ctrl_default_cfg(); ranges are checked by gear_ctrl_init\n",
             prog);
     return FW_EXIT_USAGE;
 }
@@ -467,6 +473,9 @@ static int parse_args(int argc, char **argv, fw_opts_t *o)
 {
     *o = (fw_opts_t){.iface = NULL, .mode = FW_MODE_REALTIME, .period_us = 10000u, .prio = 80, .rt = true,
                      .phase_lock = true, .phase_lead_us = 500u, .stale_ms = 100u, .idle_timeout_s = 30.0};
+    gear_app_default_cfg(&o->app);
+    gear_gpc_cfg_t *gpc = &o->app.ctrl.gpc;
+    gear_smc_cfg_t *smc = &o->app.ctrl.smc;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -512,6 +521,18 @@ static int parse_args(int argc, char **argv, fw_opts_t *o)
             o->stale_ms = (uint32_t)n;
         } else if (strcmp(a, "--idle-timeout-s") == 0) {
             ok = parse_double(v, &o->idle_timeout_s);
+        } else if (strcmp(a, "--gpc-d") == 0) {
+            ok = parse_u64(v, 255u, &n);
+            gpc->d = (uint8_t)n;
+            gpc->n1 = 0u; /* N1 = d + 1: cost the predictions the input can reach */
+        } else if (strcmp(a, "--gpc-lambda") == 0) {
+            ok = parse_double(v, &gpc->lambda);
+        } else if (strcmp(a, "--gpc-x-gain") == 0) {
+            ok = parse_double(v, &gpc->x_gain);
+        } else if (strcmp(a, "--smc-k") == 0) {
+            ok = parse_double(v, &smc->k);
+        } else if (strcmp(a, "--smc-phi") == 0) {
+            ok = parse_double(v, &smc->phi);
         } else {
             ok = false;
         }
@@ -548,11 +569,12 @@ int main(int argc, char **argv)
     sigaction(SIGINT, &sa, NULL);
     sigaction(SIGTERM, &sa, NULL);
 
-    gear_app_cfg_t cfg;
-    gear_app_default_cfg(&cfg);
-    int rc = gear_app_init(&g_app, &cfg);
+    int rc = gear_app_init(&g_app, &o.app);
     if (rc != 0) {
-        fprintf(stderr, "gear_fw: gear_app_init failed (%d)\n", rc);
+        fprintf(stderr,
+                "gear_fw: the configuration was refused by gear_app_init (%d): a --gpc-* / --smc-* value is "
+                "out of range (see firmware/core/gear_gpc.h, gear_smc.h)\n",
+                rc);
         r->exit_reason = "gear_app_init failed";
         r->exit_status = FW_EXIT_SETUP;
         write_stats(&o, r, &g_app);
