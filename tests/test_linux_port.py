@@ -226,3 +226,22 @@ def test_missing_interface_and_bad_usage(port: dict) -> None:
 def test_missing_binary_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(canenv.CanEnvError, match="no such executable.*gear build"):
         canenv.run_with_vcan([str(tmp_path / "gear_fw_float"), "--iface", "vcan0"], timeout_s=10)
+
+
+@pytest.mark.parametrize("numeric", ["float", "fixed"])
+def test_out_of_range_tuning_is_refused_before_the_bus(build_dir: Path, tmp_path: Path, numeric: str) -> None:
+    """The tuning options go through gear_ctrl_init's range checks; a refused value ends the process before
+    it opens the bus (so this runs on any kernel), with a message and the stats written."""
+    import subprocess
+
+    fw = build_dir / "firmware" / "port" / "linux" / f"gear_fw_{numeric}"
+    stats = tmp_path / "stats.json"
+    base = [str(fw), "--iface", "vcan0", "--no-rt", "--stats", str(stats)]
+    bad = subprocess.run([*base, "--gpc-lambda", "0"], capture_output=True, text=True, timeout=30)
+    assert bad.returncode == 3, bad.stderr
+    assert "out of range" in bad.stderr and "--gpc-" in bad.stderr
+    assert json.loads(stats.read_text())["exit_status"] == 3
+    huge_d = subprocess.run([*base, "--gpc-d", "31"], capture_output=True, text=True, timeout=30)
+    assert huge_d.returncode == 3, huge_d.stderr  # above GEAR_GPC_D_MAX (4)
+    usage = subprocess.run([*base, "--smc-phi", "-1"], capture_output=True, text=True, timeout=30)
+    assert usage.returncode == 2 and "--smc-phi" in usage.stderr
