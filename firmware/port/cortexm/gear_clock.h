@@ -13,4 +13,16 @@
  * the internal oscillator, with the CAN bit timing then wrong: it must not join the bus). */
 int gear_clock_init(void);
 
+/* Shared by the chip files: polls until (*reg & mask) == want, at most `loops` reads.
+ * Returns 0, or -GEAR_CLOCK_ETIMEOUT. */
+static inline int gear_clock_wait(volatile uint32_t *reg, uint32_t mask, uint32_t want, uint32_t loops)
+{
+    for (uint32_t i = 0u; i < loops; i++) {
+        if ((*reg & mask) == want) {
+            return 0;
+        }
+    }
+    return -GEAR_CLOCK_ETIMEOUT;
+}
+
 #endif /* GEAR_CLOCK_H */

@@ -10,20 +10,10 @@
 
 _Static_assert(8000000u * PLL_MUL == GEAR_BOARD_CORE_HZ, "PLL settings do not give 48 MHz");
 
-static int wait_set(volatile uint32_t *reg, uint32_t mask, uint32_t want)
-{
-    for (uint32_t i = 0u; i < READY_WAIT_LOOPS; i++) {
-        if ((*reg & mask) == want) {
-            return 0;
-        }
-    }
-    return -GEAR_CLOCK_ETIMEOUT;
-}
-
 int gear_clock_init(void)
 {
     RCC_CR |= RCC_CR_HSEON;
-    if (wait_set(&RCC_CR, RCC_CR_HSERDY, RCC_CR_HSERDY) != 0) {
+    if (gear_clock_wait(&RCC_CR, RCC_CR_HSERDY, RCC_CR_HSERDY, READY_WAIT_LOOPS) != 0) {
         return -GEAR_CLOCK_ETIMEOUT;
     }
     FLASH_ACR = (FLASH_ACR & ~FLASH_ACR_LATENCY_MASK) | 1u | FLASH_ACR_PRFTBE;
@@ -31,9 +21,9 @@ int gear_clock_init(void)
     RCC_CFGR = (RCC_CFGR & ~((0xFu << RCC_CFGR_PLLMUL_SHIFT) | (3u << 15) | 0x7F0u)) |
                ((PLL_MUL - 2u) << RCC_CFGR_PLLMUL_SHIFT) | RCC_CFGR_PLLSRC_HSE_PREDIV; /* HPRE, PPRE /1 */
     RCC_CR |= RCC_CR_PLLON;
-    if (wait_set(&RCC_CR, RCC_CR_PLLRDY, RCC_CR_PLLRDY) != 0) {
+    if (gear_clock_wait(&RCC_CR, RCC_CR_PLLRDY, RCC_CR_PLLRDY, READY_WAIT_LOOPS) != 0) {
         return -GEAR_CLOCK_ETIMEOUT;
     }
     RCC_CFGR = (RCC_CFGR & ~3u) | RCC_CFGR_SW_PLL;
-    return wait_set(&RCC_CFGR, RCC_CFGR_SWS_MASK, RCC_CFGR_SWS_PLL);
+    return gear_clock_wait(&RCC_CFGR, RCC_CFGR_SWS_MASK, RCC_CFGR_SWS_PLL, READY_WAIT_LOOPS);
 }

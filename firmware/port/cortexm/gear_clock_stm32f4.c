@@ -19,23 +19,13 @@
 _Static_assert(8000000u / PLL_M * PLL_N / 2u == GEAR_BOARD_CORE_HZ, "PLL settings do not give 168 MHz");
 _Static_assert(GEAR_BOARD_CORE_HZ / 4u == GEAR_BOARD_CAN_PCLK_HZ, "APB1 = HCLK / 4");
 
-static int wait_set(volatile uint32_t *reg, uint32_t mask, uint32_t want)
-{
-    for (uint32_t i = 0u; i < READY_WAIT_LOOPS; i++) {
-        if ((*reg & mask) == want) {
-            return 0;
-        }
-    }
-    return -GEAR_CLOCK_ETIMEOUT;
-}
-
 int gear_clock_init(void)
 {
     RCC_APB1ENR |= RCC_APB1ENR_PWREN;
     PWR_CR |= PWR_CR_VOS;
 
     RCC_CR |= RCC_CR_HSEON;
-    if (wait_set(&RCC_CR, RCC_CR_HSERDY, RCC_CR_HSERDY) != 0) {
+    if (gear_clock_wait(&RCC_CR, RCC_CR_HSERDY, RCC_CR_HSERDY, READY_WAIT_LOOPS) != 0) {
         return -GEAR_CLOCK_ETIMEOUT;
     }
     /* Wait states before the clock goes up (RM0090 3.5.1 "increasing the CPU frequency"). */
@@ -48,9 +38,9 @@ int gear_clock_init(void)
     RCC_PLLCFGR = (RCC_PLLCFGR & ~0x0F437FFFu) | PLL_M | (PLL_N << 6) | (PLL_P_DIV2 << 16) |
                   RCC_PLLCFGR_PLLSRC_HSE | (PLL_Q << 24);
     RCC_CR |= RCC_CR_PLLON;
-    if (wait_set(&RCC_CR, RCC_CR_PLLRDY, RCC_CR_PLLRDY) != 0) {
+    if (gear_clock_wait(&RCC_CR, RCC_CR_PLLRDY, RCC_CR_PLLRDY, READY_WAIT_LOOPS) != 0) {
         return -GEAR_CLOCK_ETIMEOUT;
     }
     RCC_CFGR = (RCC_CFGR & ~3u) | RCC_CFGR_SW_PLL;
-    return wait_set(&RCC_CFGR, RCC_CFGR_SWS_MASK, RCC_CFGR_SWS_PLL);
+    return gear_clock_wait(&RCC_CFGR, RCC_CFGR_SWS_MASK, RCC_CFGR_SWS_PLL, READY_WAIT_LOOPS);
 }
