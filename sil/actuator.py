@@ -27,10 +27,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from sil.frames import torque_lsb_and_range
 from sil.plant import SAMPLE_TIME, InputChange, ParameterError
 
-#: Resolution of the torque frame's u signal (INTERFACES.md): one CAN count.
-FRAME_LSB = 1e-5
+#: Resolution of the torque frame's u signal: one CAN count, as the DBC states it (1e-5).
+FRAME_LSB = torque_lsb_and_range()[0]
 
 
 def _finite_range(name: str, value: float, lo: float, hi: float, *, allow_inf: bool = False) -> None:

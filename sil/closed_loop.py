@@ -35,10 +35,11 @@ from numpy.typing import NDArray
 
 from sil.core_lib import MODE_GPC, MODE_OFF, MODE_SMC, Controller, Core
 from sil.fastplant import FastPlant
+from sil.frames import torque_lsb_and_range
 from sil.plant import SAMPLE_TIME, GearParams, IntegratorConfig, ParameterError
 
-TORQUE_LSB = 1e-5  # INTERFACES.md: torque frame resolution
-TORQUE_RANGE = 4.0  # torque frame physical range
+# The torque frame's resolution (1e-5) and physical range (4.0), from the DBC.
+TORQUE_LSB, TORQUE_RANGE = torque_lsb_and_range()
 FloatArray = NDArray[np.float64]
 
 

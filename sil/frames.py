@@ -11,6 +11,7 @@ cantools and the CAN helper's codec on random values.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,14 @@ import cantools
 
 #: The contract (INTERFACES.md); the runner reads it from here unless told otherwise.
 DBC_PATH = Path(__file__).resolve().parents[1] / "can_dbc" / "gear.dbc"
+
+
+@functools.cache
+def torque_lsb_and_range(dbc_path: Path = DBC_PATH) -> tuple[float, float]:
+    """The torque frame's resolution (one count) and physical limit, as the DBC states them."""
+    sig = cantools.database.load_file(str(dbc_path)).get_message_by_name("GearTorqueCmd")
+    torque = sig.get_signal_by_name("Torque")
+    return float(torque.scale), float(torque.maximum)
 
 
 def _crc8_table() -> tuple[int, ...]:
