@@ -280,6 +280,14 @@ class _Result(C.Structure):
     ]
 
 
+def figure_types() -> dict[str, type]:
+    """The names of :class:`RunResult`'s figures, each with its type (int: counts, float: figures), in
+    the order of gear_batch_result_t: the columns of a sweep's results."""
+    out: dict[str, type] = {f[0]: int if f[1] is C.c_uint32 else float for f in _Result._fields_[2:]}
+    out["lyap_spread"] = float
+    return out
+
+
 @functools.cache
 def _check_contract() -> None:
     """The kernel's frame constants (1e-5 per count, x/y in +-5, torque in +-4) are the DBC's."""
