@@ -9,9 +9,10 @@ sweep) and collected as they complete; the driver writes the rows to the store e
 
 Failures: a run that raises is caught on its worker and recorded as a row with status ``error`` and
 the exception; the chunk goes on. A chunk whose worker died (Dask gives up on a task after its
-``allowed-failures`` deaths: KilledWorker) is split into single runs and those are sent again, so
-that only the run that kills its worker is recorded as failed, with the worker's death as its
-error. Losing the scheduler itself stops the sweep (what was written stays).
+``allowed-failures`` deaths: KilledWorker) is split into single runs, and those are sent again
+alone, one at a time (each up to SINGLE_RETRIES times), so that only the run that kills its worker
+is recorded as failed, with the worker's death as its error, and not one that only waited behind
+it on that worker. Losing the scheduler itself stops the sweep (what was written stays).
 
 Workers: a LocalCluster of one single-threaded worker process per core by default
 (:func:`dask_client`), or any scheduler's address; every worker must have this package and its
@@ -37,6 +38,8 @@ from sil.sweep.store import Store
 
 #: Runs per chunk at most (about 4 s of work at 60 ms a run).
 CHUNK_MAX = 64
+#: A run whose worker died is sent again alone this many times before it is recorded as failed.
+SINGLE_RETRIES = 2
 
 
 def run_chunk(
@@ -220,22 +223,32 @@ class Runner:
     def _run_dask(self, chunks: list[list[Point]], workers: int, bar: Any) -> None:
         client = self.client
         pending: deque[list[Point]] = deque(chunks)
-        window = max(4, 3 * workers)
+        # Runs whose task failed with its worker: each is sent alone, one at a time, so that a run
+        # that kills its worker dies alone and one that only waited behind it on that worker is not
+        # blamed (Dask fails every task of a dead worker).
+        suspects: deque[Point] = deque()
+        deaths: dict[str, int] = {}
+        # one task running on each worker thread and one waiting: no worker waits for the driver
+        window = workers + 1
         inflight: dict[Any, list[Point]] = {}
         ac = _distributed().as_completed()
         serial = 0
 
-        def submit() -> None:
+        def send(c: list[Point]) -> None:
             nonlocal serial
+            recs = [(p.run_id, row_to_flat(p.row)) for p in c]
+            what = f"run-{c[0].run_id}" if len(c) == 1 else f"chunk-{c[0].run_id}-{len(c)}"
+            key = f"gear-sweep-{self.store.session}-{serial}-{what}"
+            serial += 1
+            fut = client.submit(run_chunk, recs, self.build, key=key, pure=False)
+            inflight[fut] = c
+            ac.add(fut)
+
+        def submit() -> None:
+            if suspects and not any(len(c) == 1 and c[0].run_id in deaths for c in inflight.values()):
+                send([suspects.popleft()])
             while pending and len(inflight) < window:
-                c = pending.popleft()
-                recs = [(p.run_id, row_to_flat(p.row)) for p in c]
-                what = f"run-{c[0].run_id}" if len(c) == 1 else f"chunk-{c[0].run_id}-{len(c)}"
-                key = f"gear-sweep-{self.store.session}-{serial}-{what}"
-                serial += 1
-                fut = client.submit(run_chunk, recs, self.build, key=key, pure=False)
-                inflight[fut] = c
-                ac.add(fut)
+                send(pending.popleft())
 
         try:
             submit()
@@ -246,11 +259,12 @@ class Runner:
                 except Exception as exc:  # noqa: BLE001 - a dead worker (KilledWorker) or a lost task
                     if client.status != "running":
                         raise SweepAborted(f"lost the Dask scheduler: {exc}") from exc
-                    if len(c) > 1:
-                        pending.extendleft([p] for p in reversed(c))
+                    for p in c:
+                        deaths[p.run_id] = deaths.get(p.run_id, 0) + 1
+                    if len(c) == 1 and deaths[c[0].run_id] > SINGLE_RETRIES:
+                        self._take([_failed_row(c[0].run_id, exc)], bar)
                     else:
-                        rows = [_failed_row(c[0].run_id, exc)]
-                        self._take(rows, bar)
+                        suspects.extend(c)
                 else:
                     self._take(rows, bar)
                 fut.release()
