@@ -45,7 +45,7 @@ def _cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str]:
 @pytest.fixture(scope="module")
 def client() -> Iterator[Client]:
     with (
-        LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster,
+        LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster,
         Client(cluster) as c,
     ):
         yield c
@@ -152,7 +152,7 @@ def test_a_worker_that_dies_is_recorded_and_the_sweep_goes_on(
     cfg = {"distributed.scheduler.allowed-failures": 0}
     with (
         dask.config.set(cfg),
-        LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster,
+        LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster,
         Client(cluster) as c,
     ):
         c.register_plugin(KillWorkerOn(target))
@@ -178,7 +178,7 @@ def test_a_run_that_raises_is_recorded_and_the_sweep_goes_on(
     grid = ("--grid", "controller=gpc,smc", "--grid", "f_e=20:40:8", "--set", "duration=300")
     n = 16
     with (
-        LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster,
+        LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=":0") as cluster,
         Client(cluster) as c,
     ):
         bad = subprocess.Popen(
