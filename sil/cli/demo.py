@@ -42,6 +42,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
         default=0.02,
         help="total delay (arrival offset + actuator delay, tau) of the d = 0 / right-d GPC comparison",
     )
+    d.add_argument(
+        "--no-map",
+        action="store_true",
+        help="leave out the small robustness map (gear-sil sweep on a LocalCluster, about 10-30 s)",
+    )
     add_scenario(d, controller=False)
     add_bus(d, mode=False)
     add_integrator(d)
@@ -85,6 +90,38 @@ def _demo_bus(args: argparse.Namespace, build: Path, out: Path) -> int:
     return 0
 
 
+#: The demo's map: both controllers on both drivers over f_e and the actuator's delay (144 runs of
+#: the paper's 1,500 tau; tens of seconds on two cores).
+DEMO_MAP = (
+    "controller=gpc,smc",
+    "actuator=magnetic,hydraulic",
+    "f_e=20:40:6",
+    "act_delay=0:0.01:6",
+)
+
+
+def _demo_map(out: Path, build: Path) -> str:
+    """The small robustness map (sil.sweep) as a report section, or why it could not be made."""
+    from sil.sweep import run_sweep, write_report
+    from sil.sweep.space import Spec, parse_axis
+
+    t0 = time.monotonic()
+    try:
+        spec = Spec(grid=tuple(parse_axis(a, "grid") for a in DEMO_MAP))
+        summary, pts = run_sweep(spec, out / "map", progress=False, build=build)
+        lines = write_report(out / "map", spec, pts, report=out / "report.md")
+    except Exception as exc:  # noqa: BLE001 - the map is an addition; the report still gets written
+        return f"The robustness map could not be made: {type(exc).__name__}: {exc}"
+    wall_s = time.monotonic() - t0
+    print(f"gear-sil demo: robustness map of {summary.total} runs in {wall_s:.0f} s", file=sys.stderr)
+    cmd = "gear-sil sweep " + " ".join(f"--grid {a}" for a in DEMO_MAP)
+    lines.append(
+        f"The map's {summary.total} runs took {wall_s:.0f} s on a LocalCluster ({summary.workers} workers) "
+        f"with the batch kernel; its results are in `map/results/` (Parquet). The same map: `{cmd}`."
+    )
+    return "\n".join(lines)
+
+
 def _demo_report(args: argparse.Namespace, build: Path, out: Path, t_start: float) -> int:
     from sil.analysis.metrics import analyse
     from sil.analysis.studies import delay_comparison, uncontrolled_note
@@ -117,6 +154,8 @@ def _demo_report(args: argparse.Namespace, build: Path, out: Path, t_start: floa
     )
     if any(m.get("uml") for _, m, _ in runs):
         notes.append("The bus runs ran inside user-mode Linux (this host's kernel has no CAN).")
+    if not args.no_map:
+        notes.append(_demo_map(out, build))  # last: its headings would take the notes after it
     write_report(out / "report.md", runs, notes)
     wall_s = time.monotonic() - t_start
     print(f"gear-sil demo: report {out / 'report.md'} (figures, logs and traces under {out}; {wall_s:.0f} s)")
