@@ -32,7 +32,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     p = subparsers.add_parser(
         "sweep",
         help="a robustness map: closed-loop runs of the batch kernel over a grid or Latin hypercube, on Dask",
-        description=__doc__,
+        description="A map of closed-loop runs of the batch kernel over any scenario parameter, on Dask: "
+        "every run validated before any starts, results to OUT/results (Parquet; the same command again "
+        "resumes), the map to OUT/sweep.md and OUT/maps/. Runs that failed are recorded with their "
+        "error and the command exits 1.",
         formatter_class=Formatter,
     )
     g = p.add_argument_group(
@@ -44,26 +47,26 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
         "--set",
         dest="sets",
         action="append",
-        default=[],
+        default=None,
         metavar="NAME=VALUE",
         help="a value every run shares (repeat)",
     )
     g.add_argument(
         "--grid",
         action="append",
-        default=[],
+        default=None,
         metavar="NAME=VALUES",
         help="a grid axis: V1,V2,... or START:STOP:NUM[:log] (repeat; the axes are combined)",
     )
     g.add_argument(
         "--lhs",
         action="append",
-        default=[],
+        default=None,
         metavar="NAME=LO:HI[:log]",
         help="a Latin hypercube range (repeat; sampled --samples times, at each grid point)",
     )
-    g.add_argument("--samples", type=int, default=0, help="Latin hypercube points")
-    g.add_argument("--lhs-seed", type=int, default=0, help="seed of the Latin hypercube")
+    g.add_argument("--samples", type=int, default=0, metavar="N", help="Latin hypercube points")
+    g.add_argument("--lhs-seed", type=int, default=0, metavar="SEED", help="seed of the Latin hypercube")
     g.add_argument("--dry-run", action="store_true", help="validate and count the runs, run nothing")
     w = p.add_argument_group("where it runs")
     w.add_argument("--out", type=Path, default=Path("out/sweep"), help="output directory")
@@ -107,11 +110,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     m.add_argument(
         "--stable-lyapunov",
         type=float,
+        metavar="PER_TAU",
         default=c.lyap_max,
         help="stabilised: the largest Lyapunov exponent below this (per tau)",
     )
     m.add_argument(
-        "--stable-x", type=float, default=c.x_max, help="stabilised: x half peak-to-peak below this"
+        "--stable-x",
+        type=float,
+        default=c.x_max,
+        metavar="X",
+        help="stabilised: x half peak-to-peak below this",
     )
     m.add_argument("--no-maps", action="store_true", help="results only, no heatmaps or sweep.md")
     p.set_defaults(func=cmd_sweep)
@@ -125,11 +133,11 @@ def spec_from_args(args: argparse.Namespace) -> Spec:
         if not args.config.is_file():
             raise CliError(f"--config: no such file: {args.config}")
         spec = load_spec_file(args.config)
-    sets = [parse_set(s) for s in args.sets]
+    sets = [parse_set(s) for s in args.sets or ()]
     opts = Spec(
         base=dict(sets),
-        grid=tuple(parse_axis(t, "grid") for t in args.grid),
-        lhs=tuple(parse_axis(t, "lhs") for t in args.lhs),
+        grid=tuple(parse_axis(t, "grid") for t in args.grid or ()),
+        lhs=tuple(parse_axis(t, "lhs") for t in args.lhs or ()),
         samples=args.samples,
         lhs_seed=args.lhs_seed,
         base_source={name: f"--set {name}" for name, _ in sets},
@@ -141,7 +149,7 @@ def spec_from_args(args: argparse.Namespace) -> Spec:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from sil.sweep import run_sweep, write_report
     from sil.sweep.maps import Criterion
-    from sil.sweep.space import expand
+    from sil.sweep.space import CATEGORICAL, expand
 
     if args.workers < 1:
         raise CliError(f"--workers must be at least 1, got {args.workers}")
@@ -156,6 +164,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for opt, name in (("--map-x", args.map_x), ("--map-y", args.map_y)):
         if name is not None and name not in swept:
             raise CliError(f"{opt}: {name!r} is not swept (swept: {', '.join(swept) or 'nothing'})")
+        if name in CATEGORICAL:
+            raise CliError(f"{opt}: {name} is a label (the map has a panel for each), not a number")
     points = expand(spec, build=args.build)
     out: Path = args.out
     print(f"gear-sil sweep: {len(points)} runs, every one validated", file=sys.stderr)

@@ -122,6 +122,18 @@ class Panel:
     paper_run: dict[str, Any] | None
 
 
+def _paper_number(name: str, actuator: str) -> float | None:
+    v = paper_value(name, actuator)
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+
+def _position(cells: _AxisCells | None, actuator: str) -> float | None:
+    if cells is None:
+        return 0.0
+    v = _paper_number(cells.name, actuator)
+    return None if v is None else cells.position(v)
+
+
 def _panel_key(t: pa.Table) -> tuple[NDArray[Any], NDArray[Any]]:
     return _col(t, "controller"), _col(t, "actuator")
 
@@ -153,8 +165,8 @@ def build_panels(
                         share[j, i] = float(oks[cell].mean())
                         finite = lys[cell][np.isfinite(lys[cell])]
                         med[j, i] = float(np.median(finite)) if finite.size else np.nan
-            px = ax.position(float(paper_value(ax.name, a))) if ax else 0.0
-            py = ay.position(float(paper_value(ay.name, a))) if ay else 0.0
+            px = _position(ax, a)
+            py = _position(ay, a)
             paper = (px, py) if px is not None and py is not None else None
             panels.append(
                 Panel(
@@ -172,7 +184,9 @@ def _paper_run(
     match = sel.copy()
     for name in axes:
         vals = _col(t, name)
-        want = float(paper_value(name, actuator))
+        want = _paper_number(name, actuator)
+        if want is None:
+            continue
         if name.startswith(("gpc_", "smc_")):
             vals = np.where(np.isnan(vals), want, vals)
         with np.errstate(invalid="ignore"):

@@ -115,13 +115,20 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
         finally:
             client.close()
         return
-    cluster = dist.LocalCluster(
-        n_workers=workers or default_workers(),
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",
-        silence_logs=logging.ERROR,
-    )
+    import dask
+
+    # Worker memory flat in the number of runs: no statistical profiler (it keeps a snapshot a second
+    # for the dashboard, low-level-log-length of them) and short developer logs (each entry of the
+    # stimulus log holds a task's records); the worker processes inherit this configuration.
+    quiet = {"distributed.worker.profile.enabled": False, "distributed.admin.low-level-log-length": 100}
+    with dask.config.set(quiet):
+        cluster = dist.LocalCluster(
+            n_workers=workers or default_workers(),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            silence_logs=logging.ERROR,
+        )
     client = dist.Client(cluster)
     try:
         yield client

@@ -12,6 +12,8 @@ Measures, in one run, on the paper's 1,500-tau scenario with every figure (the s
    against twice the bare kernel's rate (target 0.8); also the workers' CPU seconds per run
    against the bare kernel's, which is what Dask costs whatever else the machine runs, and the
    bare kernel in 2 plain processes (no Dask) at the same time: what the shared machine gives;
+   and each worker's busy share (its runs' wall time over the sweep's: 1 = never waiting for Dask;
+   on a shared machine a run's wall time also holds the time the kernel lent the core to others);
 3. the 10^4-run map (``--map-side``^2 x 4: GPC and SMC, magnetic and hydraulic, f_e by actuator
    delay) on 2 workers (target 10 minutes), with every worker's resident memory sampled every few
    seconds over the sweep (target: flat in the number of runs) and the map written as a report.
@@ -127,10 +129,17 @@ def dask_sweep(points: list[Point], workers: int, folder: Path, sample_s: float 
                     }
                 )
 
+        drv0 = _rss_and_cpu()[1]
         summary = Runner(Store(folder), client=client, progress=False, on_chunk=sample).run(points)
+        drv1 = _rss_and_cpu()[1]
         cpu1 = sum(c for _, c in client.run(_rss_and_cpu).values())
     failed = summary.failed
+    t = Store(folder).read(["worker", "elapsed_s"])
+    busy: dict[str, float] = {}
+    for w, e in zip(t.column("worker").to_pylist(), t.column("elapsed_s").to_pylist(), strict=True):
+        busy[str(w)] = busy.get(str(w), 0.0) + float(e or 0.0)
     return {
+        "worker_busy_share": sorted(v / summary.wall_s for v in busy.values()),
         "workers": workers,
         "runs": summary.computed,
         "failed": failed,
@@ -140,6 +149,7 @@ def dask_sweep(points: list[Point], workers: int, folder: Path, sample_s: float 
         "runs_per_s": summary.computed / summary.wall_s,
         "worker_cpu_s": cpu1 - cpu0,
         "worker_cpu_s_per_run": (cpu1 - cpu0) / summary.computed,
+        "driver_cpu_s_per_run": (drv1 - drv0) / summary.computed,
         "load_avg_end": os.getloadavg(),
         "memory": memory,
     }
@@ -210,7 +220,9 @@ def main() -> None:
                 print(
                     f"[{rep + 1}] dask, {w} worker{'s' if w > 1 else ' '}: {d['runs_per_s']:.1f} runs/s "
                     f"({d['runs']} runs in {d['sweep_wall_s']:.1f} s, chunks of {d['chunk']}, cluster up "
-                    f"{d['cluster_start_s']:.1f} s), {d['worker_cpu_s_per_run'] * 1e3:.1f} ms worker CPU/run,"
+                    f"{d['cluster_start_s']:.1f} s), {d['worker_cpu_s_per_run'] * 1e3:.1f} ms worker CPU/run "
+                    f"+ {d['driver_cpu_s_per_run'] * 1e3:.1f} ms driver,"
+                    f" busy {', '.join(f'{b:.3f}' for b in d['worker_busy_share'])},"
                     f" load {d['load_avg_end'][0]:.2f}"
                 )
             r["speedup_2_vs_1"] = r["dask_2"]["runs_per_s"] / r["dask_1"]["runs_per_s"]
