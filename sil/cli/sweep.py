@@ -149,6 +149,7 @@ def spec_from_args(args: argparse.Namespace) -> Spec:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from sil.sweep import run_sweep, write_report
     from sil.sweep.maps import Criterion
+    from sil.sweep.runner import SweepAborted
     from sil.sweep.space import CATEGORICAL, expand
 
     if args.workers < 1:
@@ -185,6 +186,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             points=points,
             flush_rows=args.write_every,
         )
+    except SweepAborted as exc:
+        print(f"gear-sil sweep: {exc}; the runs written so far are in {out / 'results'}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(
             f"gear-sil sweep: interrupted; the runs written so far are in {out / 'results'}: "

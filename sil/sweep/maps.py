@@ -331,7 +331,8 @@ def write_section(
         f"{h}# Which actuator carries which controller",
         "",
         "Share of the runs stabilised; at the paper's operating point (f_e = 30, every other parameter "
-        "at its default), whether that run was, with its exponent.",
+        "at its default), whether that run was, with its exponent (when the sweep does not hold that "
+        "run: the share of the map's cell that holds the point, with its median exponent).",
         "",
         "| actuator | " + " | ".join(c.upper() for c in controllers) + " |",
         "|---" * (len(controllers) + 1) + "|",
@@ -349,6 +350,10 @@ def write_section(
                 lyap = p.paper_run["lyapunov"]
                 lyap_txt = f"{lyap:+.3f}" if lyap is not None and math.isfinite(lyap) else "n/a"
                 txt += f"; paper's point: {'yes' if p.paper_run['stabilised'] else 'no'} ({lyap_txt})"
+            elif p.paper is not None:
+                i, j = round(p.paper[0]), round(p.paper[1])
+                if math.isfinite(p.share[j, i]):
+                    txt += f"; paper's cell: {100 * p.share[j, i]:.0f} % ({p.median_lyap[j, i]:+.3f})"
             cells.append(txt)
         lines.append(f"| {a} | " + " | ".join(cells) + " |")
     lines.append("")

@@ -109,7 +109,10 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     a LocalCluster of ``workers`` single-threaded worker processes (default: one per core)."""
     dist = _distributed()
     if scheduler:
-        client = dist.Client(scheduler, timeout="30s")
+        try:
+            client = dist.Client(scheduler, timeout="30s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SweepAborted(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         try:
             yield client
         finally:
@@ -170,7 +173,10 @@ class Runner:
     def _workers(self) -> int:
         if self.client is None:
             return 1
-        self.client.wait_for_workers(1, timeout=60)
+        try:
+            self.client.wait_for_workers(1, timeout=60)
+        except TimeoutError:
+            raise SweepAborted("no Dask worker joined the scheduler within 60 s") from None
         info = self.client.scheduler_info()["workers"]
         return max(1, sum(int(w.get("nthreads", 1)) for w in info.values()))
 
