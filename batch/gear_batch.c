@@ -13,6 +13,7 @@
 #include <stddef.h>
 #include <string.h>
 
+#define SEQ_MOD 4096u /* firmware/can/gear_e2e.h GEAR_E2E_SEQ_MOD: the sequence signals count mod 4096 */
 #define SAMPLE_TIME 0.01        /* sil.model.plant.SAMPLE_TIME */
 #define BACKLASH_K3 0.1667      /* sil.model.plant.BACKLASH_K3 */
 #define PI 3.141592653589793    /* math.pi */
@@ -481,9 +482,11 @@ void gear_batch_fw_init(gear_batch_fw_t *fw, uint16_t timeout_ticks, uint16_t re
     fw->resume_frames = resume_frames;
 }
 
-void gear_batch_fw_state_frame(gear_batch_fw_t *fw, uint8_t counter, int32_t x_raw, int32_t y_raw)
+void gear_batch_fw_state_frame(gear_batch_fw_t *fw, uint8_t counter, uint16_t seq, int32_t x_raw, int32_t y_raw)
 {
     const uint8_t c = (uint8_t)(counter & 0x0Fu);
+    const bool was_synced = fw->synced;
+    const uint16_t want = (uint16_t)((fw->last_seq + 1u) % SEQ_MOD);
     bool in_order = true; /* SYNC or OK */
     if (fw->synced) {
         const uint8_t delta = (uint8_t)((uint8_t)(c - fw->last_counter) & 0x0Fu);
@@ -496,7 +499,11 @@ void gear_batch_fw_state_frame(gear_batch_fw_t *fw, uint8_t counter, int32_t x_r
     }
     fw->last_counter = c;
     fw->synced = true;
-    if (!in_order) { /* JUMP: the reference moved */
+    if (in_order && was_synced && ((seq % SEQ_MOD) != want)) {
+        in_order = false; /* gear_e2e_rx_check_seq: the sequence does not follow */
+    }
+    fw->last_seq = (uint16_t)(seq % SEQ_MOD);
+    if (!in_order) { /* JUMP: the references moved */
         fw->rejected = inc_sat32(fw->rejected);
         fw->good_run = 0u;
         return;
@@ -551,6 +558,7 @@ int32_t gear_batch_fw_tick(gear_batch_fw_t *fw, gear_ctrl_t *ctrl, uint32_t k, u
             fw->sup = SUP_LOST;
             fw->synced = false; /* gear_e2e_rx_reset */
             fw->last_counter = 0u;
+            fw->last_seq = 0u;
         }
     }
     if ((k % CMD_EVERY) == 0u) { /* the GearCommand frame of this sample */
@@ -672,7 +680,8 @@ static int loop_step(const run_t *r, gear_batch_work_t *w, loop_t *s, uint32_t k
     const bool state_lost = (cfg->timing.p_loss_state > 0.0) &&
                             (gear_batch_uniform(cfg->timing.seed, 2u, k) < cfg->timing.p_loss_state);
     if (!state_lost) {
-        gear_batch_fw_state_frame(&s->fw, (uint8_t)(k & 0x0Fu), state_raw(s->x), state_raw(s->y));
+        gear_batch_fw_state_frame(&s->fw, (uint8_t)(k & 0x0Fu), (uint16_t)(k % SEQ_MOD), state_raw(s->x),
+                                  state_raw(s->y));
     }
     const int32_t u_raw = gear_batch_fw_tick(&s->fw, &s->ctrl, k, cfg->controller, r->engage_k, s->w_raw);
     const double u_cmd = (double)u_raw * TORQUE_LSB;

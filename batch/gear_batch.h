@@ -208,6 +208,7 @@ typedef struct {
     uint16_t stale_ticks, good_run;
     uint16_t timeout_ticks, resume_frames;
     uint8_t last_counter;
+    uint16_t last_seq; /* the SampleCounter reference (gear_e2e_rx_check_seq) */
     bool synced, fresh, enabled;
     int32_t x_raw, y_raw;   /* last accepted state frame */
     int32_t u_raw;          /* last torque sent, counts */
@@ -217,7 +218,7 @@ typedef struct {
 
 void gear_batch_fw_init(gear_batch_fw_t *fw, uint16_t timeout_ticks, uint16_t resume_frames);
 /* A state frame reaches the firmware: alive counter (sample k mod 16) and the counts it carries. */
-void gear_batch_fw_state_frame(gear_batch_fw_t *fw, uint8_t counter, int32_t x_raw, int32_t y_raw);
+void gear_batch_fw_state_frame(gear_batch_fw_t *fw, uint8_t counter, uint16_t seq, int32_t x_raw, int32_t y_raw);
 /* The tick of sample k: returns the torque sent, in counts (also fw->u_raw). controller is the
  * GearCommand's choice (1 GPC, 2 SMC). */
 int32_t gear_batch_fw_tick(gear_batch_fw_t *fw, gear_ctrl_t *ctrl, uint32_t k, uint32_t controller,

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-STATE_ID, TORQUE_ID, COMMAND_ID, STATUS_ID = 0x020, 0x010, 0x030, 0x040
+STATE_ID, TORQUE_ID, COMMAND_ID, STATUS_ID, TICK_ID = 0x020, 0x010, 0x030, 0x040, 0x7F0
 LOCKSTEP_RUNS = {"float": (300, 1), "fixed": (150, 2)}  # numeric: (state frames, controller)
 REJECT_VALID = 40  # valid state frames in the rejection scenario
 REJECT_TAIL = 30  # valid frames after the error frames (62 ticks in all: the status reaches page 5)
@@ -161,27 +161,29 @@ class Driver:
         return self.codec.encode("GearPlantState", signals, i % 16 if counter is None else counter)
 
     def command(self, k: int, controller: int = 1) -> bytes:
-        signals = {"Controller": controller, "Enable": 1, "Reference": 0.0}
+        signals = {"Controller": controller, "Enable": 1, "Reference": 0.0, "CommandSequence": k % 4096}
         return self.codec.encode("GearCommand", signals, k % 16)
 
-    @staticmethod
-    def bring_up(bus: Torque, send_state0: Callable[[], None]) -> int:
-        """Until gear_fw answers state frame 0 freshly (its socket is bound): repeats of frame 0 are
-        rejected (repeated counter) and not answered, so each try waits 50 ms for an answer.
-        Returns the number of frames sent (0: never answered)."""
-        for tries in range(1, 401):
-            send_state0()
-            if bus.wait_for(lambda s: not s["StaleInput"], 0.05) is not None:
-                return tries
-        return 0
+    def tick(self, bus: Torque, i: int) -> None:
+        """The SIL lock-step tick of sample i: gear_fw steps once on it."""
+        bus.send(TICK_ID, self.codec.encode("SilTick", {"Tick": i % 4096}, i % 16))
+
+    def bring_up(self, bus: Torque, send_state0: Callable[[], None]) -> int:
+        """gear_fw's hello (the one tick it runs by itself when it listens), then state frame 0 and
+        its tick, answered freshly. Returns the frames sent (0: no hello or no answer)."""
+        if bus.wait_for(lambda s: True, 10.0) is None:
+            return 0
+        send_state0()
+        self.tick(bus, 0)
+        return 1 if bus.wait_for(lambda s: not s["StaleInput"], 2.0) is not None else 0
 
     # ------------------------------------------------------------------ scenarios
 
     def lockstep(self, numeric: str) -> None:
         n, controller = LOCKSTEP_RUNS[numeric]
         name = f"lockstep_{numeric}"
+        bus = Torque()  # before the firmware starts: its hello is not missed
         proc, stats = self.start(numeric, name, "--mode", "lockstep")
-        bus = Torque()
         ready = self.bring_up(bus, lambda: bus.send(STATE_ID, self.state(0))) > 0
         answers: list[list[Any] | None] = []
         stale_frames = 0
@@ -189,6 +191,7 @@ class Driver:
             if i % 10 == 1:
                 bus.send(COMMAND_ID, self.command(i // 10, controller))
             bus.send(STATE_ID, self.state(i))
+            self.tick(bus, i)
             sig = bus.wait_for(lambda s: not s["StaleInput"], 2.0)
             stale_frames = sum(1 for s in bus.torque if s["StaleInput"])
             if sig is None:
@@ -209,12 +212,14 @@ class Driver:
         )
 
     def rejected_and_foreign(self) -> None:
-        """Rejected state frames never tick and never count as fresh; frames the kernel filter stops
-        never reach the process; controller error frames are counted by kind. --stale-ms is long, so
-        every tick of this run is one the frames caused."""
+        """Rejected state frames never count as fresh and never tick (only the SilTick does); frames
+        the kernel filter stops never reach the process; controller error frames are counted by
+        kind; forged SilTicks (bad CRC, repeated, ahead, right counter but wrong Tick) step nothing and
+        do not disturb the real ones. Every tick of this run is the hello or one the driver's ticks
+        caused."""
         name = "rejected"
-        proc, stats = self.start("float", name, "--mode", "lockstep", "--stale-ms", str(STALE_MS_LONG))
         bus = Torque()
+        proc, stats = self.start("float", name, "--mode", "lockstep", "--stale-ms", str(STALE_MS_LONG))
         ready = self.bring_up(bus, lambda: bus.send(STATE_ID, self.state(0)))
         in_order = 0
         for i in range(1, REJECT_VALID + 1):
@@ -227,6 +232,13 @@ class Driver:
             bus.send(STATE_ID, b"", is_remote_frame=True, dlc=8)  # a remote frame
             bus.send(0x7FF, good)
             bus.send(STATE_ID, good)
+            # forged ticks before the real one: a bad CRC, the last tick again, a tick ahead
+            tick = self.codec.encode("SilTick", {"Tick": i % 4096}, i % 16)
+            bus.send(TICK_ID, bytes([tick[0] ^ 0x5A]) + tick[1:])
+            bus.send(TICK_ID, self.codec.encode("SilTick", {"Tick": (i - 1) % 4096}, (i - 1) % 16))
+            bus.send(TICK_ID, self.codec.encode("SilTick", {"Tick": (i + 1) % 4096}, (i + 1) % 16))
+            bus.send(TICK_ID, self.codec.encode("SilTick", {"Tick": (i + 7) % 4096}, i % 16))
+            self.tick(bus, i)
             # the next torque frame answers this good frame: none answered the rejected ones
             sig = bus.next(2.0)
             if sig is not None and not sig["StaleInput"] and sig["AnsweredSample"] == i:
@@ -248,6 +260,7 @@ class Driver:
         last = None
         for i in range(REJECT_VALID + 1, REJECT_VALID + 1 + REJECT_TAIL):
             bus.send(STATE_ID, self.state(i))
+            self.tick(bus, i)
             last = bus.wait_for(lambda s: not s["StaleInput"], 2.0)
         bus.drain(0.2)
         bus.close()

@@ -53,6 +53,7 @@ class Command(ctypes.Structure):  # struct gear_dbc_gear_command_t
         ("controller", c_u8),
         ("enable", c_u8),
         ("reference", c_i32),
+        ("command_sequence", c_u16),
     ]
 
 
@@ -71,7 +72,11 @@ GOLDEN = {
         3,
         "4803cbf306bc0a00",
     ),  # fmt: skip
-    "GearCommand": ({"Controller": "GPC", "Enable": 1, "Reference": 0.25}, 15, "4a5fa86100000000"),
+    "GearCommand": (
+        {"Controller": "GPC", "Enable": 1, "Reference": 0.25, "CommandSequence": 0},
+        15,
+        "4a5fa86100000000",
+    ),
     "GearStatus": (
         {
             "Page": 1,
@@ -279,7 +284,9 @@ def test_command_both_ways(lib: ctypes.CDLL, w: float, ctrl: int, en: int, cnt: 
         lib,
         "command",
         Command,
-        codec.encode("GearCommand", {"Controller": ctrl, "Enable": en, "Reference": w}, cnt),
+        codec.encode(
+            "GearCommand", {"Controller": ctrl, "Enable": en, "Reference": w, "CommandSequence": 0}, cnt
+        ),
     )
     assert rc == 0 and abs(m.reference * LSB - w) <= LSB and (m.controller, m.enable) == (ctrl, en)
 
@@ -336,7 +343,9 @@ def test_python_encode_bad_values(signals: dict, match: str) -> None:
 
 
 def test_python_bad_frames() -> None:
-    good = codec.encode("GearCommand", {"Controller": "SMC", "Enable": 1, "Reference": 0.0}, 2)
+    good = codec.encode(
+        "GearCommand", {"Controller": "SMC", "Enable": 1, "Reference": 0.0, "CommandSequence": 0}, 2
+    )
     with pytest.raises(UnknownFrameError, match="0x123"):
         codec.decode(0x123, good)
     with pytest.raises(UnknownFrameError):
@@ -351,7 +360,11 @@ def test_python_bad_frames() -> None:
         codec.decode(0x020, good)
     for bad_counter in (-1, 16, 1.0, True):
         with pytest.raises(SignalRangeError, match="alive counter"):
-            codec.encode("GearCommand", {"Controller": 0, "Enable": 0, "Reference": 0.0}, bad_counter)  # type: ignore[arg-type]
+            codec.encode(
+                "GearCommand",
+                {"Controller": 0, "Enable": 0, "Reference": 0.0, "CommandSequence": 0},
+                bad_counter,
+            )  # type: ignore[arg-type]
     # Controller = 3 with a good CRC: refused on decode
     bad = bytearray(good)
     bad[1] |= 0x30
@@ -383,10 +396,11 @@ def test_receiver_checks_counter_before_range() -> None:
     that still moves the counter reference, so the next frame is not also counted as a jump."""
     rx = FrameReceiver()
     rx.accept(*FrameSender().frame("GearCommand", {"Controller": 1, "Enable": 1, "Reference": 0.0}))
-    bad = bytearray(codec.encode("GearCommand", {"Controller": 1, "Enable": 1, "Reference": 0.0}, 1))
+    cmd = {"Controller": 1, "Enable": 1, "Reference": 0.0, "CommandSequence": 1}
+    bad = bytearray(codec.encode("GearCommand", cmd, 1))
     bad[1] |= 0x30  # Controller = 3
     bad[0] = e2e_crc(codec.data_id(0x030), bytes(bad))
     with pytest.raises(SignalRangeError):
         rx.accept(0x030, bytes(bad))
-    rx.accept(0x030, codec.encode("GearCommand", {"Controller": 2, "Enable": 1, "Reference": 0.5}, 2))
+    rx.accept(0x030, codec.encode("GearCommand", {**cmd, "Controller": 2, "CommandSequence": 2}, 2))
     assert rx.rejected == {"range": 1}

@@ -24,7 +24,7 @@ def test_dbc_loads_strict_without_warnings(caplog: pytest.LogCaptureFixture) -> 
         with caplog.at_level(logging.DEBUG):
             db = cantools.database.load_file(str(DBC_PATH), strict=True)
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING], caplog.text
-    assert len(db.messages) == 4
+    assert len(db.messages) == 5  # the four of the product and the SIL rig's lock-step tick
     # And in a fresh interpreter with every warning an error (cantools warns through both channels).
     code = (
         "import logging, warnings, cantools; warnings.simplefilter('error'); logging.basicConfig(level=30); "
@@ -37,13 +37,26 @@ def test_dbc_loads_strict_without_warnings(caplog: pytest.LogCaptureFixture) -> 
 def test_frames_ids_and_priorities() -> None:
     db = FrameCodec().db
     ids = {m.name: m.frame_id for m in db.messages}
-    assert ids == {"GearTorqueCmd": 0x010, "GearPlantState": 0x020, "GearCommand": 0x030, "GearStatus": 0x040}
+    assert ids == {
+        "GearTorqueCmd": 0x010,
+        "GearPlantState": 0x020,
+        "GearCommand": 0x030,
+        "GearStatus": 0x040,
+        "SilTick": 0x7F0,  # SIL only, the lowest priority
+    }
     assert min(ids, key=ids.__getitem__) == "GearTorqueCmd"  # lowest ID wins arbitration
     for m in db.messages:
         assert not m.is_extended_frame and m.frame_id < 0x800
         assert m.length == 8 and not m.is_fd
     cycles = {m.name: m.cycle_time for m in db.messages}
-    assert cycles == {"GearTorqueCmd": 10, "GearPlantState": 10, "GearCommand": 100, "GearStatus": 100}
+    assert cycles == {
+        "GearTorqueCmd": 10,
+        "GearPlantState": 10,
+        "GearCommand": 100,
+        "GearStatus": 100,
+        "SilTick": 10,
+    }
+    assert [m.name for m in db.messages if m.dbc and "SIL_Only" in m.dbc.attributes] == ["SilTick"]
 
 
 def test_e2e_fields_on_every_frame_and_documented() -> None:
@@ -58,7 +71,7 @@ def test_e2e_fields_on_every_frame_and_documented() -> None:
         data_ids.add(codec.data_id(m.frame_id))
         for s in m.signals:
             assert s.byte_order == "little_endian", f"{m.name}.{s.name}"
-    assert len(data_ids) == 4
+    assert len(data_ids) == 5
     # The database comment documents the E2E scheme (cantools keeps it as the database's comment).
     text = DBC_PATH.read_text()
     for needle in (
@@ -85,6 +98,7 @@ def test_data_ids_match_the_c_codec() -> None:
         "PLANT_STATE": "GearPlantState",
         "COMMAND": "GearCommand",
         "STATUS": "GearStatus",
+        "SIL_TICK": "SilTick",
     }
     assert {by_name[k]: v for k, v in c_ids.items()} == {n: codec.data_id(n) for n in by_name.values()}
 
@@ -188,12 +202,15 @@ def test_residual_acceptance_stated_in_the_dbc_is_the_ranges() -> None:
         return p
 
     text = DBC_PATH.read_text()
-    for frame, stated, one_in in (
-        ("GearPlantState", 0.9095, 4500),
-        ("GearCommand", 0.715, 5700),
-        ("GearTorqueCmd", 0.572, 7200),
+    # x the sequence check (2^-12) for the frames with a sequence signal; the torque frame's answer
+    # window of 2 of 4096 (sil/bus/supervisor.py, DriverConfig.answer_window)
+    for frame, stated, extra, one_in in (
+        ("GearPlantState", 0.9095, 2**-12, "18,400,000"),
+        ("GearCommand", 0.715, 2**-12, "23,500,000"),
+        ("GearTorqueCmd", 0.572, 2 / 4096, "14,700,000"),
     ):
         p = in_range(frame)
         assert abs(p - stated) < 5e-4, (frame, p)
-        assert abs(1 / (p / 4096) - one_in) / one_in < 0.02, (frame, 1 / (p / 4096))
+        every = 1 / (p * 2**-12 * extra)
+        assert abs(every - float(one_in.replace(",", ""))) / every < 0.01, (frame, every)
         assert f"1/{one_in}" in text

@@ -129,17 +129,14 @@ def test_rejected_state_frames_never_tick_and_foreign_frames_never_arrive(port: 
     # every torque frame answered the good frame just sent, none the rejected ones
     assert r["in_order"] == drv.REJECT_VALID
     assert r["last_answered"] == drv.REJECT_VALID + drv.REJECT_TAIL
-    assert (
-        st["ticks"]
-        == r["torque_frames"]
-        == st["app"]["state_accepted"]
-        == drv.REJECT_VALID + drv.REJECT_TAIL + 1
-    )
-    assert st["stale_ticks"] == 0  # a rejected frame is not fresh, and it never ticked
+    # the hello, then one tick per SilTick: every accepted state frame answered, nothing else ticked
+    assert st["ticks"] == r["torque_frames"] == st["app"]["state_accepted"] + 1
+    assert st["app"]["state_accepted"] == drv.REJECT_VALID + drv.REJECT_TAIL + 1
+    assert st["stale_ticks"] == 1  # the hello: a rejected frame is not fresh, and it never ticked
     forged = drv.REJECT_VALID * drv.REJECT_FORGED_PER_VALID
-    # plus repeats of frame 0 while the driver waited for the first answer
-    assert forged <= st["state_rejected"] <= forged + r["bring_up_sends"] - 1
+    assert st["state_rejected"] == forged
     assert st["rejected_rx"] == st["state_rejected"]
+    assert st["tick_rejected"] == 4 * drv.REJECT_VALID  # the forged ticks: none stepped
     # the kernel filter: foreign IDs, our ID as an extended or a remote frame never reach us
     assert st["other_rx"] == 0 and st["app"]["unknown_id_frames"] == 0
     assert st["state_rx"] == st["state_rejected"] + st["app"]["state_accepted"]
@@ -188,7 +185,8 @@ def test_silent_plant_ends_lockstep(port: dict) -> None:
     assert r["rc"] == 5
     assert "no frame from the plant" in r["stderr"]
     st = r["stats"]
-    assert st["state_rx"] == 0 and st["stale_ticks"] == st["ticks"] >= 10
+    # lock-step steps only on the plant's SilTick: a silent plant gets the hello tick and nothing more
+    assert st["state_rx"] == 0 and st["ticks"] == st["stale_ticks"] == 1
     assert st["app"]["u_raw"] == 0
 
 

@@ -107,12 +107,26 @@ def test_state_raw_rounds_and_clamps() -> None:
     ctrl=st.integers(0, 2),
     enable=st.integers(0, 1),
     ref=st.integers(-500000, 500000),
+    seq=st.integers(0, 4095),
 )
-def test_command_frame_equals_cantools(counter: int, ctrl: int, enable: int, ref: int) -> None:
+def test_command_frame_equals_cantools(counter: int, ctrl: int, enable: int, ref: int, seq: int) -> None:
     fast = C.command.pack_raw(
-        {"AliveCounter": counter, "Controller": ctrl, "Enable": enable, "Reference": ref}
+        {
+            "AliveCounter": counter,
+            "Controller": ctrl,
+            "Enable": enable,
+            "Reference": ref,
+            "CommandSequence": seq,
+        }
     )
     want = CODEC.encode(
-        "GearCommand", {"Controller": ctrl, "Enable": enable, "Reference": ref * 1e-5}, counter
+        "GearCommand",
+        {"Controller": ctrl, "Enable": enable, "Reference": ref * 1e-5, "CommandSequence": seq},
+        counter,
     )
     assert fast == want
+
+
+def test_tick_frame_equals_cantools() -> None:
+    for counter, tick in ((0, 0), (5, 4095), (15, 1234)):
+        assert C.pack_tick(counter, tick) == CODEC.encode("SilTick", {"Tick": tick}, counter)

@@ -45,15 +45,21 @@ static void mirror_against_gear_app(uint8_t controller, unsigned loss_per_mille)
         const uint64_t now_us = (uint64_t)k * 10000u;
         if ((k % 10u) == 0u) {
             gear_can_command_t m = {
-                .alive_counter = cmd_counter, .controller = controller, .enable = (k >= ENGAGE_K) ? 1u : 0u, .reference = w_raw};
+                .alive_counter = cmd_counter,
+                .controller = controller,
+                .enable = (k >= ENGAGE_K) ? 1u : 0u,
+                .reference = w_raw,
+                .command_sequence = (uint16_t)((k / 10u) % 4096u)};
             uint8_t f[8];
             CHECK_EQ_INT(gear_can_pack_command(&m, f), 0);
             CHECK_EQ_INT(gear_app_on_frame(&g_app, GEAR_CAN_ID_COMMAND, f, 8u, now_us), 0);
             cmd_counter = (uint8_t)((cmd_counter + 1u) % 16u);
         }
-        /* Random single losses, and a burst of 3..6 every 500 ticks (a timeout). */
+        /* Random single losses, and a burst of 3..6 every 500 ticks (a timeout); every 2000 ticks one
+         * of 17 (the alive counter wraps and fits again: the SampleCounter sequence must catch it). */
         const bool burst = ((k % 500u) >= 250u) && ((k % 500u) < 250u + 3u + (k / 500u) % 4u);
-        const bool drop = burst || ((lcg() % 1000u) < loss_per_mille);
+        const bool long_burst = ((k % 2000u) >= 1100u) && ((k % 2000u) < 1117u);
+        const bool drop = burst || long_burst || ((lcg() % 1000u) < loss_per_mille);
         const double t = (double)k * 0.01;
         const int32_t x_raw = (int32_t)(30000.0 * sin(0.7 * t)) + (int32_t)(lcg() % 200u) - 100;
         const int32_t y_raw = (int32_t)(21000.0 * cos(0.7 * t)) + (int32_t)(lcg() % 200u) - 100;
@@ -63,7 +69,7 @@ static void mirror_against_gear_app(uint8_t controller, unsigned loss_per_mille)
             uint8_t f[8];
             CHECK_EQ_INT(gear_can_pack_plant_state(&m, f), 0);
             (void)gear_app_on_frame(&g_app, GEAR_CAN_ID_PLANT_STATE, f, 8u, now_us);
-            gear_batch_fw_state_frame(&g_fw, (uint8_t)(k & 0x0Fu), x_raw, y_raw);
+            gear_batch_fw_state_frame(&g_fw, (uint8_t)(k & 0x0Fu), (uint16_t)(k % 4096u), x_raw, y_raw);
         } else {
             lost++;
         }

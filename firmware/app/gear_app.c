@@ -39,7 +39,7 @@ static int sup_reject(gear_sup_t *s, gear_rej_cause_t cause)
 /* The codec's result, then the alive counter (its nibble is valid once length and CRC passed):
  * 0 or -cause, in the order LENGTH, CRC, REPEAT/JUMP, RANGE, so a frame out of range still moves
  * the counter reference (its sender did send that counter). */
-static int sup_frame(gear_sup_t *s, int codec_rc, const uint8_t *data)
+static int sup_frame(gear_sup_t *s, int codec_rc, const uint8_t *data, int32_t seq)
 {
     if (codec_rc == -GEAR_CAN_ELENGTH) {
         return sup_reject(s, GEAR_REJ_LENGTH);
@@ -47,7 +47,8 @@ static int sup_frame(gear_sup_t *s, int codec_rc, const uint8_t *data)
     if (codec_rc == -GEAR_CAN_ECRC) {
         return sup_reject(s, GEAR_REJ_CRC);
     }
-    switch (gear_e2e_rx_check(&s->rx, gear_e2e_counter(data))) {
+    const uint8_t counter = gear_e2e_counter(data);
+    switch ((seq >= 0) ? gear_e2e_rx_check_seq(&s->rx, counter, (uint16_t)seq) : gear_e2e_rx_check(&s->rx, counter)) {
     case GEAR_E2E_CNT_REPEAT:
         return sup_reject(s, GEAR_REJ_REPEAT);
     case GEAR_E2E_CNT_JUMP:
@@ -147,7 +148,11 @@ int gear_app_on_frame(gear_app_t *app, uint32_t id, const uint8_t *data, size_t 
     case GEAR_CAN_ID_PLANT_STATE: {
         gear_can_plant_state_t m = {0};
         const bool pending = app->state_sup.fresh;
-        const int rc = sup_frame(&app->state_sup, gear_can_unpack_plant_state(&m, data, dlc), data);
+        /* the sequence signal as sent (no range check: a frame out of range still moves it) */
+        struct gear_dbc_gear_plant_state_t raw = {0};
+        (void)gear_dbc_gear_plant_state_unpack(&raw, data, dlc);
+        const int rc = sup_frame(&app->state_sup, gear_can_unpack_plant_state(&m, data, dlc), data,
+                                 (int32_t)raw.sample_counter);
         if (rc == 0) {
             if (pending) {
                 app->state_overruns = inc_sat32(app->state_overruns);
@@ -158,7 +163,10 @@ int gear_app_on_frame(gear_app_t *app, uint32_t id, const uint8_t *data, size_t 
     }
     case GEAR_CAN_ID_COMMAND: {
         gear_can_command_t m = {0};
-        const int rc = sup_frame(&app->cmd_sup, gear_can_unpack_command(&m, data, dlc), data);
+        struct gear_dbc_gear_command_t raw = {0};
+        (void)gear_dbc_gear_command_unpack(&raw, data, dlc);
+        const int rc = sup_frame(&app->cmd_sup, gear_can_unpack_command(&m, data, dlc), data,
+                                 (int32_t)raw.command_sequence);
         if (rc == 0) {
             app->command = m;
         }
@@ -166,6 +174,7 @@ int gear_app_on_frame(gear_app_t *app, uint32_t id, const uint8_t *data, size_t 
     }
     case GEAR_CAN_ID_TORQUE_CMD:
     case GEAR_CAN_ID_STATUS:
+    case GEAR_CAN_ID_SIL_TICK: /* the lock-step port steps on it; nothing for the application */
         return GEAR_APP_RX_IGNORED; /* our own transmit IDs (e.g. a loopback): not an error */
     default:
         app->unknown_id_frames = inc_sat32(app->unknown_id_frames);

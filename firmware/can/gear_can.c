@@ -41,7 +41,14 @@ static bool command_in_range(const gear_can_command_t *m)
     return gear_dbc_gear_command_alive_counter_is_in_range(m->alive_counter) &&
            gear_dbc_gear_command_controller_is_in_range(m->controller) &&
            gear_dbc_gear_command_enable_is_in_range(m->enable) &&
-           gear_dbc_gear_command_reference_is_in_range(m->reference);
+           gear_dbc_gear_command_reference_is_in_range(m->reference) &&
+           gear_dbc_gear_command_command_sequence_is_in_range(m->command_sequence);
+}
+
+static bool sil_tick_in_range(const gear_can_sil_tick_t *m)
+{
+    return gear_dbc_sil_tick_alive_counter_is_in_range(m->alive_counter) &&
+           gear_dbc_sil_tick_tick_is_in_range(m->tick);
 }
 
 static bool status_in_range(const gear_can_status_t *m)
@@ -181,6 +188,37 @@ int gear_can_unpack_status(gear_can_status_t *msg, const uint8_t *data, size_t d
     return rc;
 }
 
+int gear_can_pack_sil_tick(const gear_can_sil_tick_t *msg, uint8_t out[GEAR_CAN_DLC])
+{
+    if ((msg == NULL) || (out == NULL)) {
+        return -GEAR_CAN_EINVAL;
+    }
+    if (!sil_tick_in_range(msg)) {
+        return -GEAR_CAN_ERANGE;
+    }
+    (void)gear_dbc_sil_tick_pack(out, msg, GEAR_CAN_DLC);
+    out[0] = gear_e2e_crc(GEAR_E2E_DATA_ID_SIL_TICK, out);
+    return 0;
+}
+
+int gear_can_unpack_sil_tick(gear_can_sil_tick_t *msg, const uint8_t *data, size_t dlc)
+{
+    gear_can_sil_tick_t m;
+    int rc = check_frame(GEAR_E2E_DATA_ID_SIL_TICK, data, dlc);
+    if ((rc == 0) && (msg == NULL)) {
+        rc = -GEAR_CAN_EINVAL;
+    }
+    if (rc == 0) {
+        (void)gear_dbc_sil_tick_unpack(&m, data, dlc);
+        if (sil_tick_in_range(&m)) {
+            *msg = m;
+        } else {
+            rc = -GEAR_CAN_ERANGE;
+        }
+    }
+    return rc;
+}
+
 uint16_t gear_can_data_id(uint32_t frame_id)
 {
     switch (frame_id) {
@@ -192,6 +230,8 @@ uint16_t gear_can_data_id(uint32_t frame_id)
         return GEAR_E2E_DATA_ID_COMMAND;
     case GEAR_CAN_ID_STATUS:
         return GEAR_E2E_DATA_ID_STATUS;
+    case GEAR_CAN_ID_SIL_TICK:
+        return GEAR_E2E_DATA_ID_SIL_TICK;
     default:
         return 0u;
     }

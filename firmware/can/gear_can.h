@@ -27,6 +27,8 @@
 #define GEAR_CAN_ID_PLANT_STATE GEAR_DBC_GEAR_PLANT_STATE_FRAME_ID
 #define GEAR_CAN_ID_COMMAND GEAR_DBC_GEAR_COMMAND_FRAME_ID
 #define GEAR_CAN_ID_STATUS GEAR_DBC_GEAR_STATUS_FRAME_ID
+/* SIL lock-step only (DBC attribute SIL_Only): the tick the firmware steps on in a lock-step run. */
+#define GEAR_CAN_ID_SIL_TICK GEAR_DBC_SIL_TICK_FRAME_ID
 
 /* Number of pages of the multiplexed status frame (Page 0..GEAR_CAN_STATUS_PAGES-1). */
 #define GEAR_CAN_STATUS_PAGES 6u
@@ -41,6 +43,7 @@ typedef struct gear_dbc_gear_torque_cmd_t gear_can_torque_cmd_t;
 typedef struct gear_dbc_gear_plant_state_t gear_can_plant_state_t;
 typedef struct gear_dbc_gear_command_t gear_can_command_t;
 typedef struct gear_dbc_gear_status_t gear_can_status_t;
+typedef struct gear_dbc_sil_tick_t gear_can_sil_tick_t;
 
 /*
  * Pack: checks every signal against its DBC range (-GEAR_CAN_ERANGE, out untouched), packs, and
@@ -62,6 +65,8 @@ int gear_can_unpack_command(gear_can_command_t *msg, const uint8_t *data, size_t
  * must be saturated to its field before packing); only msg->page's fields go on the bus. */
 int gear_can_pack_status(const gear_can_status_t *msg, uint8_t out[GEAR_CAN_DLC]);
 int gear_can_unpack_status(gear_can_status_t *msg, const uint8_t *data, size_t dlc);
+int gear_can_pack_sil_tick(const gear_can_sil_tick_t *msg, uint8_t out[GEAR_CAN_DLC]);
+int gear_can_unpack_sil_tick(gear_can_sil_tick_t *msg, const uint8_t *data, size_t dlc);
 
 /* The E2E data ID of a frame ID, or 0 for an ID outside the contract. */
 uint16_t gear_can_data_id(uint32_t frame_id);

@@ -42,6 +42,7 @@ void gear_e2e_rx_reset(gear_e2e_rx_t *rx)
 {
     rx->last_counter = 0u;
     rx->synced = false;
+    rx->last_seq = 0u;
 }
 
 gear_e2e_cnt_result_t gear_e2e_rx_check(gear_e2e_rx_t *rx, uint8_t counter)
@@ -59,5 +60,20 @@ gear_e2e_cnt_result_t gear_e2e_rx_check(gear_e2e_rx_t *rx, uint8_t counter)
     }
     rx->last_counter = c;
     rx->synced = true;
+    return result;
+}
+
+gear_e2e_cnt_result_t gear_e2e_rx_check_seq(gear_e2e_rx_t *rx, uint8_t counter, uint16_t seq)
+{
+    const bool synced = rx->synced;
+    const uint16_t want = (uint16_t)((rx->last_seq + 1u) % GEAR_E2E_SEQ_MOD);
+    gear_e2e_cnt_result_t result = gear_e2e_rx_check(rx, counter);
+    if (result == GEAR_E2E_CNT_REPEAT) {
+        return result; /* both references kept */
+    }
+    if ((result == GEAR_E2E_CNT_OK) && synced && ((seq % GEAR_E2E_SEQ_MOD) != want)) {
+        result = GEAR_E2E_CNT_JUMP; /* the counter fits, the longer sequence does not: forged or reordered */
+    }
+    rx->last_seq = (uint16_t)(seq % GEAR_E2E_SEQ_MOD);
     return result;
 }

@@ -26,6 +26,7 @@
 #define GEAR_E2E_DATA_ID_PLANT_STATE 0x1020u
 #define GEAR_E2E_DATA_ID_COMMAND 0x1030u
 #define GEAR_E2E_DATA_ID_STATUS 0x1040u
+#define GEAR_E2E_DATA_ID_SIL_TICK 0x17F0u
 
 /* CRC-8 SAE J1850 of len bytes (init 0xFF, final XOR 0xFF). data may be NULL only when len is 0.
  * Time: O(len), table-free (8 shifts per byte) to keep the Cortex-M0 image small. */
@@ -46,11 +47,16 @@ typedef enum {
     GEAR_E2E_CNT_JUMP = 3,    /* counter skipped (frames lost or reordered): the reference moves to it */
 } gear_e2e_cnt_result_t;
 
-/* Receiver side state of one frame ID. */
+/* Receiver side state of one frame ID: the alive counter's reference and, for frames with a
+ * sequence signal (GearPlantState.SampleCounter, GearCommand.CommandSequence), the sequence's. */
 typedef struct {
     uint8_t last_counter; /* 0..15 */
     bool synced;
+    uint16_t last_seq; /* 0..GEAR_E2E_SEQ_MOD-1 */
 } gear_e2e_rx_t;
+
+/* Sequence signals count modulo 4096 (12 bits, the DBC's SampleCounter and CommandSequence). */
+#define GEAR_E2E_SEQ_MOD 4096u
 
 /* Forget the reference: the next counter is accepted as GEAR_E2E_CNT_SYNC. */
 void gear_e2e_rx_reset(gear_e2e_rx_t *rx);
@@ -59,5 +65,11 @@ void gear_e2e_rx_reset(gear_e2e_rx_t *rx);
  * says. The caller decides what a result means: the gear application rejects REPEAT and JUMP.
  * O(1). */
 gear_e2e_cnt_result_t gear_e2e_rx_check(gear_e2e_rx_t *rx, uint8_t counter);
+
+/* The alive counter and the frame's sequence signal together (the DBC's rule): REPEAT when the
+ * counter repeats (both references kept); JUMP when the counter skips or the sequence is not the
+ * last + 1 (mod GEAR_E2E_SEQ_MOD) (both references move to this frame); SYNC after a reset (both
+ * set); else OK. O(1). */
+gear_e2e_cnt_result_t gear_e2e_rx_check_seq(gear_e2e_rx_t *rx, uint8_t counter, uint16_t seq);
 
 #endif /* GEAR_E2E_H */

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from cantools.database.can import Database
 
-from sil.contract.dbc import load_database
+from sil.contract.dbc import load_database, sil_only
 
 
 def worst_case_frame_bits(dlc: int, extended: bool = False) -> int:
@@ -80,12 +80,15 @@ class BusLoad:
 
 
 def bus_load(bitrate: int = 500_000, db: Database | None = None) -> BusLoad:
-    """Bus load of every frame of the DBC at its GenMsgCycleTime (every frame must have one)."""
+    """Bus load of every frame of the DBC at its GenMsgCycleTime (every frame must have one), less the
+    SIL-only ones (the lock-step tick is not on a vehicle's bus)."""
     if bitrate <= 0:
         raise ValueError(f"bit rate {bitrate} is not positive")
     db = db if db is not None else load_database()
     frames = []
     for msg in sorted(db.messages, key=lambda m: m.frame_id):
+        if sil_only(msg):
+            continue
         if not msg.cycle_time:
             raise ValueError(f"{msg.name} has no GenMsgCycleTime in the DBC")
         frames.append(

@@ -20,6 +20,7 @@ from sil.contract.dbc import (
     COUNTER_SIGNAL,
     CRC_SIGNAL,
     DBC_PATH,
+    SEQUENCE_SIGNALS,
     SignalValue,
     decode_signals,
     load_database,
@@ -89,6 +90,15 @@ class FrameCodec:
 
     def data_id(self, key: int | str) -> int:
         return message_data_id(self.message(key))
+
+    def sequence(self, key: int | str) -> tuple[int, int] | None:
+        """(start bit, length) of the frame's sequence signal (SEQUENCE_SIGNALS), or None."""
+        msg = self.message(key)
+        name = SEQUENCE_SIGNALS.get(msg.name)
+        if name is None:
+            return None
+        sig = msg.get_signal_by_name(name)
+        return int(sig.start), int(sig.length)
 
     def encode(self, key: int | str, signals: Mapping[str, SignalValue], counter: int) -> bytes:
         """The 8 payload bytes of ``key`` with ``signals`` (physical values or choice names; CRC and
@@ -166,16 +176,24 @@ class FrameCodec:
 
 @dataclass
 class FrameSender:
-    """Keeps one alive counter per frame ID: ``frame(key, signals)`` -> (frame ID, payload)."""
+    """Keeps one alive counter per frame ID, and the sequence of frames that have one (SEQUENCE_SIGNALS)
+    when the caller does not give it: ``frame(key, signals)`` -> (frame ID, payload)."""
 
     codec: FrameCodec = field(default_factory=FrameCodec)
     counters: dict[int, int] = field(default_factory=dict)
+    sequences: dict[int, int] = field(default_factory=dict)
 
     def frame(self, key: int | str, signals: Mapping[str, SignalValue]) -> tuple[int, bytes]:
         msg = self.codec.message(key)
         counter = self.counters.get(msg.frame_id, 0)
-        payload = self.codec.encode(msg.frame_id, signals, counter)  # raises before the counter moves
+        seq_name = SEQUENCE_SIGNALS.get(msg.name)
+        values = dict(signals)
+        if seq_name is not None and seq_name not in values:
+            values[seq_name] = self.sequences.get(msg.frame_id, 0)
+        payload = self.codec.encode(msg.frame_id, values, counter)  # raises before the counters move
         self.counters[msg.frame_id] = (counter + 1) % COUNTER_MODULO
+        if seq_name is not None:
+            self.sequences[msg.frame_id] = (int(values[seq_name]) + 1) % 4096
         return msg.frame_id, payload
 
 
@@ -197,7 +215,9 @@ class FrameReceiver:
     def channel(self, frame_id: int) -> Channel:
         ch = self.channels.get(frame_id)
         if ch is None:
-            ch = self.channels[frame_id] = Channel(self.codec.data_id(frame_id))
+            ch = self.channels[frame_id] = Channel(
+                self.codec.data_id(frame_id), sequence=self.codec.sequence(frame_id)
+            )
         return ch
 
     def _count(self, cause: str) -> None:

@@ -20,6 +20,10 @@ TORQUE = "GearTorqueCmd"
 STATE = "GearPlantState"
 COMMAND = "GearCommand"
 STATUS = "GearStatus"
+#: The SIL-only lock-step tick (DBC attribute SIL_Only): the firmware steps on it in lock-step runs.
+TICK = "SilTick"
+#: The frames whose sequence signal (+1 mod 4096 per frame) is checked with the alive counter.
+SEQUENCE_SIGNALS = {STATE: "SampleCounter", COMMAND: "CommandSequence"}
 
 #: The E2E signals every frame carries, and the DBC attribute with each frame's data ID.
 CRC_SIGNAL = "CRC"
@@ -44,6 +48,21 @@ def message_data_id(msg: Message) -> int:
     """The E2E data ID of a message (DBC attribute ``E2E_DataID``; the frame ID where it has none)."""
     attrs = msg.dbc.attributes if msg.dbc is not None else {}
     return int(attrs[DATA_ID_ATTRIBUTE].value) if DATA_ID_ATTRIBUTE in attrs else int(msg.frame_id)
+
+
+def message_attribute(name: str, attr: str) -> int:
+    """An integer DBC attribute of a message by name (KeyError when the DBC does not give it)."""
+    msg = load_database().get_message_by_name(name)
+    attrs = msg.dbc.attributes if msg.dbc is not None else {}
+    if attr not in attrs:
+        raise KeyError(f"{name} has no attribute {attr} in {DBC_PATH.name}")
+    return int(attrs[attr].value)
+
+
+def sil_only(msg: Message) -> bool:
+    """The frame exists only on the SIL rig's bus (DBC attribute SIL_Only)."""
+    attrs = msg.dbc.attributes if msg.dbc is not None else {}
+    return "SIL_Only" in attrs and int(attrs["SIL_Only"].value) == 1
 
 
 def decode_signals(msg: Message, data: bytes, *, choices: bool = False) -> dict[str, SignalValue]:

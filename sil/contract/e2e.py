@@ -6,7 +6,9 @@ XOR 0xFF; check value 0x4B for "123456789") over the data ID's low byte, its hig
 payload bytes 1..7; bits 8..11 are the alive counter, +1 (mod 16) per frame sent. A receiver
 takes the first counter it sees as its reference (SYNC), accepts +1 (OK), and rejects the same
 counter again (REPEAT, a duplicate: the reference stays) or any other step (JUMP: frames lost or
-reordered; the reference moves to the new counter).
+reordered; the reference moves to the new counter). Frames with a sequence signal (SampleCounter,
+CommandSequence: 12 bits, +1 per frame) have it checked with the counter: a sequence that does not
+follow is a JUMP too, and its reference moves with the counter's.
 """
 
 from __future__ import annotations
@@ -119,6 +121,8 @@ class Channel:
     data_id: int
     timeout_steps: int = 3
     resume_frames: int = 5
+    #: (start bit, length) of the frame's sequence signal, checked with the alive counter, or None
+    sequence: tuple[int, int] | None = None
     state: Supervision = Supervision.LOST
     fresh: bool = False
     stale_steps: int = 0
@@ -127,6 +131,7 @@ class Channel:
     last_reject: Cause = Cause.NONE
     counts: dict[Cause, int] = field(default_factory=lambda: {c: 0 for c in Cause if c is not Cause.NONE})
     monitor: AliveCounterMonitor = field(default_factory=AliveCounterMonitor)
+    last_seq: int = 0
 
     def __post_init__(self) -> None:
         self._seed = id_seed(self.data_id)
@@ -150,9 +155,16 @@ class Channel:
             crc = t[crc ^ b]
         if crc ^ 0xFF != data[0]:
             return self.reject(Cause.CRC)
+        synced = self.monitor.last is not None
         result = self.monitor.check(data[1] & 0x0F)
         if result is CounterResult.REPEAT:
-            return self.reject(Cause.REPEAT)
+            return self.reject(Cause.REPEAT)  # both references kept
+        if self.sequence is not None:
+            start, length = self.sequence
+            seq = (int.from_bytes(data, "little") >> start) & ((1 << length) - 1)
+            if result is CounterResult.OK and synced and seq != (self.last_seq + 1) % (1 << length):
+                result = CounterResult.JUMP  # the counter fits, the longer sequence does not
+            self.last_seq = seq  # with the counter's reference
         if result is CounterResult.JUMP:
             return self.reject(Cause.JUMP)
         return Cause.NONE
@@ -178,6 +190,7 @@ class Channel:
             self.reject(Cause.TIMEOUT)
             self.state = Supervision.LOST
             self.monitor.reset()
+            self.last_seq = 0
         return False
 
     def summary(self) -> dict[str, object]:

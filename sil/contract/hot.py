@@ -118,7 +118,12 @@ class HotCodec:
         self.state = FrameLayout(self.db.get_message_by_name(dbc.STATE))
         self.torque = FrameLayout(self.db.get_message_by_name(dbc.TORQUE))
         self.command = FrameLayout(self.db.get_message_by_name(dbc.COMMAND))
-        self.status_id = self.db.get_message_by_name(dbc.STATUS).frame_id
+        self.status = FrameLayout(self.db.get_message_by_name(dbc.STATUS))
+        self.status_id = self.status.frame_id
+        self.tick = FrameLayout(self.db.get_message_by_name(dbc.TICK))
+        self._tick_sig = self.tick.signals["Tick"]
+        self._tick_cnt = self.tick.signals[dbc.COUNTER_SIGNAL]
+        self._cmd_seq = self.command.signals["CommandSequence"]
         st = self.state.signals
         self._x, self._y, self._sc = st["X"], st["Y"], st["SampleCounter"]
         self._cnt = st[dbc.COUNTER_SIGNAL]
@@ -160,6 +165,14 @@ class HotCodec:
         )
         data = bytearray(word.to_bytes(8, "little"))
         data[0] = self.state.crc(data)
+        return bytes(data)
+
+    def pack_tick(self, counter: int, tick: int) -> bytes:
+        """SilTick bytes: alive counter mod 16, the sample number mod 4096."""
+        t, cn = self._tick_sig, self._tick_cnt
+        word = ((counter & cn.mask) << cn.start) | ((tick & t.mask) << t.start)
+        data = bytearray(word.to_bytes(8, "little"))
+        data[0] = self.tick.crc(data)
         return bytes(data)
 
     def state_sample(self, data: bytes) -> int:

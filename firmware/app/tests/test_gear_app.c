@@ -16,6 +16,7 @@ typedef struct {
     uint8_t state_counter;
     uint8_t cmd_counter;
     uint16_t sample;
+    uint16_t cmd_seq;
     gear_can_torque_cmd_t torque; /* decoded torque frame of the last tick */
 } rig_t;
 
@@ -28,11 +29,18 @@ static void state_frame(uint8_t counter, int32_t x, int32_t y, uint16_t sample, 
     CHECK_EQ_INT(gear_can_pack_plant_state(&m, out), 0);
 }
 
-static void cmd_frame(uint8_t counter, uint8_t controller, uint8_t enable, int32_t w, uint8_t out[8])
+static void cmd_frame_seq(uint8_t counter, uint16_t seq, uint8_t controller, uint8_t enable, int32_t w,
+                          uint8_t out[8])
 {
-    gear_can_command_t m = {.alive_counter = counter, .controller = controller, .enable = enable, .reference = w};
+    gear_can_command_t m = {
+        .alive_counter = counter, .controller = controller, .enable = enable, .reference = w, .command_sequence = seq};
     CHECK_EQ_INT(gear_can_pack_command(&m, out), 0);
 }
+
+/* A command frame with the sequence that follows the rig's (the rig keeps it in step with the counter). */
+#define cmd_frame(counter, controller, enable, w, out)                                                               \
+    cmd_frame_seq((counter), (uint16_t)((r->cmd_seq + (uint16_t)((counter) - r->cmd_counter)) & 0x0FFFu), (controller), \
+                  (enable), (w), (out))
 
 static int send_state(rig_t *r, int32_t x, int32_t y)
 {
@@ -48,6 +56,7 @@ static int send_cmd(rig_t *r, uint8_t controller, uint8_t enable)
     uint8_t f[8];
     cmd_frame(r->cmd_counter, controller, enable, 0, f);
     r->cmd_counter = (uint8_t)((r->cmd_counter + 1u) & 0x0Fu);
+    r->cmd_seq = (uint16_t)((r->cmd_seq + 1u) & 0x0FFFu);
     return gear_app_on_frame(&r->app, GEAR_CAN_ID_COMMAND, f, 8u, r->now_us);
 }
 
@@ -235,15 +244,16 @@ static void test_rejections_by_cause(void)
     state_frame((uint8_t)((r->state_counter - 1u) & 0x0Fu), 0, 0, 0u, f);
     CHECK_EQ_INT(gear_app_on_frame(&r->app, GEAR_CAN_ID_PLANT_STATE, f, 8u, r->now_us), -GEAR_REJ_REPEAT);
     /* range: x = 5.00001 (500001 counts), well-formed frame with a good CRC */
-    gear_can_plant_state_t m = {.alive_counter = r->state_counter, .x = 0, .y = 0};
+    gear_can_plant_state_t m = {.alive_counter = r->state_counter, .x = 0, .y = 0, .sample_counter = r->sample};
     CHECK_EQ_INT(gear_can_pack_plant_state(&m, f), 0);
     f[1] = (uint8_t)((f[1] & 0x0Fu) | ((500001u & 0x0Fu) << 4u));
     f[2] = (uint8_t)((500001u >> 4u) & 0xFFu);
     f[3] = (uint8_t)((500001u >> 12u) & 0xFFu);
     f[0] = gear_e2e_crc(GEAR_E2E_DATA_ID_PLANT_STATE, f);
     CHECK_EQ_INT(gear_app_on_frame(&r->app, GEAR_CAN_ID_PLANT_STATE, f, 8u, r->now_us), -GEAR_REJ_RANGE);
-    /* the good frame after the range rejection (its counter was taken) */
+    /* the good frame after the range rejection (its counter and sequence were taken) */
     r->state_counter = (uint8_t)((r->state_counter + 1u) & 0x0Fu);
+    r->sample = (uint16_t)((r->sample + 1u) & 0x0FFFu);
     CHECK_EQ_INT(send_state(r, 0, 0), 0);
     /* jump: skip two counters */
     r->state_counter = (uint8_t)((r->state_counter + 2u) & 0x0Fu);
@@ -269,6 +279,7 @@ static void test_rejections_by_cause(void)
     f[0] = gear_e2e_crc(GEAR_E2E_DATA_ID_COMMAND, f);
     CHECK_EQ_INT(gear_app_on_frame(&r->app, GEAR_CAN_ID_COMMAND, f, 8u, r->now_us), -GEAR_REJ_RANGE);
     r->cmd_counter = (uint8_t)((r->cmd_counter + 5u) & 0x0Fu);
+    r->cmd_seq = (uint16_t)((r->cmd_seq + 5u) & 0x0FFFu);
     CHECK_EQ_INT(send_cmd(r, GEAR_MODE_GPC, 1u), -GEAR_REJ_JUMP);
     CHECK_EQ_INT(c->count[GEAR_REJ_LENGTH], 1);
     CHECK_EQ_INT(c->count[GEAR_REJ_CRC], 1);
@@ -499,8 +510,34 @@ static void test_counts_only_increase(void)
     CHECK(r->app.unknown_id_frames > 0u);
 }
 
+/* The sequence signals (DBC rule): a frame whose alive counter fits but whose SampleCounter or
+ * CommandSequence is not the last accepted + 1 is a JUMP (a forgery with a good CRC and counter);
+ * both references move to it, so the next in-order frame passes; a LOST channel accepts any. */
+static void test_sequence_checks(void)
+{
+    rig_t *r = &g_rig;
+    rig_init(r);
+    bring_up(r, GEAR_MODE_SMC);
+    uint8_t f[8];
+    const gear_sup_t *s = &r->app.state_sup;
+    const uint32_t jumps = s->count[GEAR_REJ_JUMP];
+    state_frame(r->state_counter, 0, 0, (uint16_t)((r->sample + 7u) & 0x0FFFu), f); /* counter ok, sample off */
+    CHECK_EQ_INT(gear_app_on_frame(&r->app, GEAR_CAN_ID_PLANT_STATE, f, 8u, r->now_us), -GEAR_REJ_JUMP);
+    CHECK_EQ_INT(s->count[GEAR_REJ_JUMP], jumps + 1u);
+    r->state_counter = (uint8_t)((r->state_counter + 1u) & 0x0Fu);
+    r->sample = (uint16_t)((r->sample + 8u) & 0x0FFFu); /* in order after the one that moved the reference */
+    CHECK_EQ_INT(send_state(r, 0, 0), 0);
+    const gear_sup_t *c = &r->app.cmd_sup;
+    const uint32_t cjumps = c->count[GEAR_REJ_JUMP];
+    cmd_frame_seq(r->cmd_counter, (uint16_t)((r->cmd_seq + 100u) & 0x0FFFu), 1u, 1u, 0, f);
+    CHECK_EQ_INT(gear_app_on_frame(&r->app, GEAR_CAN_ID_COMMAND, f, 8u, r->now_us), -GEAR_REJ_JUMP);
+    CHECK_EQ_INT(c->count[GEAR_REJ_JUMP], cjumps + 1u);
+    CHECK_EQ_INT(r->app.command.controller, GEAR_MODE_SMC); /* the forged command did not take effect */
+}
+
 int main(void)
 {
+    test_sequence_checks();
     test_init_errors();
     test_startup_is_safe();
     test_control_runs_and_stale_goes_safe();

@@ -54,7 +54,7 @@ typedef struct {
 static const opt_spec_t SPECS[] = {
     {"iface", OPT_IFACE, KIND_TEXT, "IF", 0, 0, "CAN interface (required), e.g. vcan0"},
     {"mode", OPT_MODE, KIND_CHOICE, "realtime|lockstep", 0, 0,
-     "realtime: 100 Hz real-time loop; lockstep: one tick per accepted state frame, virtual time"},
+     "realtime: 100 Hz real-time loop; lockstep: one tick per SilTick frame, virtual time"},
     {"cycles", OPT_CYCLES, KIND_UINT, "N", 0, 1.8e19, "stop after N ticks (0: no limit)"},
     {"duration-s", OPT_DURATION_S, KIND_REAL, "S", 0, 1e9, "stop after S seconds (0: no limit)"},
     {"stats", OPT_STATS, KIND_TEXT, "PATH", 0, 0, "statistics JSON, written at every exit"},
@@ -68,8 +68,7 @@ static const opt_spec_t SPECS[] = {
      "come (below --period-us)"},
     {"rx-budget", OPT_RX_BUDGET, KIND_UINT, "N", 1, 4096,
      "real time: frames read at most between two ticks (a flood cannot starve the step)"},
-    {"stale-ms", OPT_STALE_MS, KIND_UINT, "MS", 1, 60000, "lock-step: a stale tick after MS without an accepted "
-                                                          "state frame"},
+    {"stale-ms", OPT_STALE_MS, KIND_UINT, "MS", 1, 60000, "lock-step: look at the idle timeout every MS"},
     {"idle-timeout-s", OPT_IDLE_TIMEOUT_S, KIND_REAL, "S", 0, 1e9,
      "lock-step: end (exit 5) after S seconds without a frame (0: wait forever)"},
     {"quiet", OPT_QUIET, KIND_FLAG, NULL, 0, 0, "no start and end lines on stderr"},

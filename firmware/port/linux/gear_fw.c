@@ -52,12 +52,19 @@
  *   than a period, while deadline misses also count a state frame that waited in the queue). The stats' "stream" counts
  *   the ticks from the first to the last fresh one and the stale ones among them: the stale share
  *   while the plant was sending (not its start-up and shut-down).
- * lockstep: one tick per accepted state frame, as fast as the bus allows; the application's clock
- *   advances one period per tick (virtual time, deterministic). When no state frame is accepted
- *   within --stale-ms (up to twice that while rejected frames keep coming), a stale tick runs, so
- *   a lost plant is detected and the torque goes to 0 as in real time; after --idle-timeout-s of
- *   stale ticks in a row the process ends (exit 5). Per step: one recvmsg, one write, one clock
- *   read (rx_to_tx_us; step_time_us stays empty in this mode).
+ * lockstep: one tick per SilTick frame (the DBC's SIL-only lock-step tick, which the plant runner
+ *   sends after each sample's other frames), as fast as the bus allows; the application's clock
+ *   advances one period per tick (virtual time). Every other frame is handed to the application
+ *   as it comes and never ticks, so whatever frames are lost, forged, repeated or delayed, a run
+ *   is the same every time: a sample without an accepted state frame is a stale tick (the torque
+ *   held, then 0 after the timeout, as in real time). A SilTick steps only when its CRC holds and
+ *   both its alive counter and its Tick are the last accepted tick's + 1 (the first one sets them):
+ *   the plant runner is its one sender, so a tick that fails is counted (tick_rejected) and moves
+ *   no reference, and a forged tick steps the firmware with probability 2^-24, without disturbing
+ *   the real ones. At start one tick runs by itself: its
+ *   torque frame tells the plant that the firmware listens. After --idle-timeout-s without any
+ *   frame the process ends (exit 5; --stale-ms is how often that is looked at). Per step: one
+ *   recvmsg per frame, one write, one clock read (rx_to_tx_us: the tick's state frame to torque).
  *
  * Ends after --cycles ticks or --duration-s, or on SIGINT/SIGTERM (exit 0 in all three). Writes
  * the statistics JSON (--stats) at every exit, also after a failure. Exit status: 0 done, 2 bad
@@ -112,6 +119,7 @@ typedef struct {
     uint64_t command_rx;
     uint64_t other_rx;
     uint64_t rejected_rx;
+    uint64_t tick_rejected; /* lock-step: SilTick frames that stepped nothing (CRC, counter or Tick) */
     uint64_t error_frames;
     uint32_t err_warning;  /* controller error frames by kind (CAN_ERR_CRTL_*_WARNING) */
     uint32_t err_passive;  /* CAN_ERR_CRTL_*_PASSIVE */
@@ -191,6 +199,16 @@ static void setup_realtime(const fw_opts_t *o, fw_run_t *run)
     }
 }
 
+/* A channel's rejections by cause and its timeouts (the DBC's reject causes, lower case). */
+static void write_causes(FILE *f, const char *name, const gear_sup_t *sup)
+{
+    fprintf(f,
+            "  \"%s\": {\"length\": %" PRIu32 ", \"crc\": %" PRIu32 ", \"repeat\": %" PRIu32 ", \"jump\": %" PRIu32
+            ", \"range\": %" PRIu32 ", \"timeout\": %" PRIu32 "},\n",
+            name, sup->count[GEAR_REJ_LENGTH], sup->count[GEAR_REJ_CRC], sup->count[GEAR_REJ_REPEAT],
+            sup->count[GEAR_REJ_JUMP], sup->count[GEAR_REJ_RANGE], sup->count[GEAR_REJ_TIMEOUT]);
+}
+
 static void write_hist(FILE *f, const char *name, const fw_hist_t *h, const char *sep)
 {
     fprintf(f, "  \"%s\": ", name);
@@ -241,9 +259,9 @@ static int write_stats(const fw_opts_t *o, const fw_run_t *r, const gear_app_t *
     fprintf(f,
             "  \"state_rx\": %" PRIu64 ", \"state_rejected\": %" PRIu64 ", \"command_rx\": %" PRIu64
             ", \"other_rx\": %" PRIu64 ", \"rejected_rx\": %" PRIu64 ", \"dropped_rx\": %" PRIu32
-            ", \"kernel_drops\": %" PRIu32 ",\n",
+            ", \"kernel_drops\": %" PRIu32 ", \"tick_rejected\": %" PRIu64 ",\n",
             r->state_rx, r->state_rejected, r->command_rx, r->other_rx, r->rejected_rx, r->rx.malformed,
-            r->rx.kernel_drops);
+            r->rx.kernel_drops, r->tick_rejected);
     fprintf(f,
             "  \"rx_budget_spent\": %" PRIu64 ", \"rx_max_per_tick\": %" PRIu32 ",\n"
             "  \"bus_errors\": {\"frames\": %" PRIu64 ", \"error_warning\": %" PRIu32 ", \"error_passive\": %" PRIu32
@@ -262,6 +280,8 @@ static int write_stats(const fw_opts_t *o, const fw_run_t *r, const gear_app_t *
             app->ticks, (int)app->mode, app->u_raw, (int)app->state_sup.state, (int)app->cmd_sup.state,
             app->state_sup.accepted, app->state_sup.count[GEAR_REJ_TIMEOUT], app->state_overruns,
             app->controller_faults, app->unknown_id_frames, app->worst_step_time_us, app->deadline_misses);
+    write_causes(f, "state_rejects", &app->state_sup);
+    write_causes(f, "command_rejects", &app->cmd_sup);
     write_hist(f, "wake_latency_us", &r->wake_latency, ",");
     write_hist(f, "timer_wake_latency_us", &r->timer_wake_latency, ",");
     write_hist(f, "step_time_us", &r->step_time, ",");
@@ -621,44 +641,78 @@ static int run_realtime(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app
 
 /* ------------------------------------------------------------------------------- lock-step */
 
-/* The lean path: per step one blocking recvmsg, one write and one clock read (the state-to-torque
- * latency against the frame's kernel timestamp; it is also the step time given to the status
- * frame). A stale tick after --stale-ms without an accepted state frame: counted in receive
- * timeouts, and checked against the clock when a frame that does not tick (rejected, command)
- * comes. */
+/* One tick: the application's step at the next virtual time, and its frames out. */
+static int lockstep_tick(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app, uint64_t *vclock_us,
+                         int64_t state_rx_ns)
+{
+    const bool fresh = app->state_sup.fresh;
+    *vclock_us += o->period_us;
+    note_port(r, app);
+    gear_app_out_t out;
+    if (gear_app_tick(app, *vclock_us, &out) < 0) {
+        r->exit_reason = "gear_app_tick refused its arguments";
+        return FW_EXIT_SETUP;
+    }
+    count_tick(r, fresh);
+    int sent = send_out(fd, r, &out);
+    if (sent != 0) {
+        return bus_failure(r, o, -sent, "send");
+    }
+    if (fresh && state_rx_ns != 0) {
+        const int64_t latency_ns = clock_ns(CLOCK_REALTIME) - state_rx_ns;
+        fw_hist_add(&r->rx_to_tx, latency_ns);
+        gear_app_note_timing(app, (uint32_t)(latency_ns > 0 ? latency_ns / 1000 : 0), false);
+    }
+    return 0;
+}
+
+/* The plant runner's SilTick sequence: the last accepted tick's alive counter and Tick. */
+typedef struct {
+    bool synced;
+    uint8_t counter;
+    uint16_t tick;
+} tick_seq_t;
+
+/* Whether a SilTick frame steps (see the file comment); a refused one changes nothing. */
+static bool tick_accept(tick_seq_t *seq, const fw_frame_t *fr)
+{
+    gear_can_sil_tick_t tick;
+    if (gear_can_unpack_sil_tick(&tick, fr->data, fr->dlc) != 0) {
+        return false;
+    }
+    if (seq->synced && (tick.alive_counter != (uint8_t)((seq->counter + 1u) % GEAR_E2E_COUNTER_MOD) ||
+                        tick.tick != (uint16_t)((seq->tick + 1u) % GEAR_E2E_SEQ_MOD))) {
+        return false;
+    }
+    *seq = (tick_seq_t){.synced = true, .counter = tick.alive_counter, .tick = tick.tick};
+    return true;
+}
+
+/* The lock-step loop (see the file comment): frames in as they come, a tick on each SilTick. */
 static int run_lockstep(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app)
 {
     const int64_t start_ns = clock_ns(CLOCK_MONOTONIC);
-    const int64_t stale_ns = (int64_t)o->stale_ms * 1000000;
     uint64_t vclock_us = 0;
     uint64_t silent_ms = 0;
-    int64_t last_tick_real = clock_ns(CLOCK_REALTIME);
+    int64_t state_rx_ns = 0;
+    tick_seq_t seq = {.synced = false, .counter = 0u, .tick = 0u};
     if (fw_can_set_rx_timeout(fd, o->stale_ms) != 0) {
         return bus_failure(r, o, errno, "SO_RCVTIMEO");
     }
+    int rc = lockstep_tick(fd, o, r, app, &vclock_us, 0); /* the hello */
+    if (rc != 0) {
+        return rc;
+    }
     while (g_stop_signal == 0) {
         fw_frame_t fr;
-        int rc = fw_can_recv(fd, &fr, true, &r->rx);
+        rc = fw_can_recv(fd, &fr, true, &r->rx);
         if (rc == FW_CAN_RX_INTERRUPTED) {
             continue;
         }
         if (rc == FW_CAN_RX_ERROR) {
             return bus_failure(r, o, errno, "receive");
         }
-        bool fresh = false;
-        int64_t now_real = 0;
-        if (rc == FW_CAN_RX_FRAME) {
-            fresh = deliver(r, app, &fr, vclock_us);
-            if (!fresh) {
-                now_real = clock_ns(CLOCK_REALTIME);
-                if (now_real - last_tick_real < stale_ns) {
-                    continue; /* not a state frame we accept, and not yet stale */
-                }
-            }
-        }
-        if (fresh) {
-            silent_ms = 0;
-        } else {
+        if (rc != FW_CAN_RX_FRAME) {
             silent_ms += o->stale_ms;
             if (o->idle_timeout_s > 0.0 && (double)silent_ms / 1000.0 >= o->idle_timeout_s) {
                 static char reason[96];
@@ -667,24 +721,23 @@ static int run_lockstep(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app
                 r->exit_reason = reason;
                 return FW_EXIT_SILENT;
             }
+            continue;
         }
-        vclock_us += o->period_us;
-        note_port(r, app);
-        gear_app_out_t out;
-        if (gear_app_tick(app, vclock_us, &out) < 0) {
-            r->exit_reason = "gear_app_tick refused its arguments";
-            return FW_EXIT_SETUP;
-        }
-        count_tick(r, fresh);
-        int sent = send_out(fd, r, &out);
-        if (sent != 0) {
-            return bus_failure(r, o, -sent, "send");
-        }
-        last_tick_real = now_real != 0 ? now_real : clock_ns(CLOCK_REALTIME);
-        if (fresh && fr.rx_realtime_ns != 0) {
-            const int64_t latency_ns = last_tick_real - fr.rx_realtime_ns;
-            fw_hist_add(&r->rx_to_tx, latency_ns);
-            gear_app_note_timing(app, (uint32_t)(latency_ns > 0 ? latency_ns / 1000 : 0), false);
+        silent_ms = 0;
+        if (!fr.is_error && fr.id == GEAR_CAN_ID_SIL_TICK) {
+            if (!tick_accept(&seq, &fr)) {
+                r->tick_rejected++;
+                continue;
+            }
+            rc = lockstep_tick(fd, o, r, app, &vclock_us, state_rx_ns);
+            if (rc != 0) {
+                return rc;
+            }
+        } else if (deliver(r, app, &fr, vclock_us)) {
+            state_rx_ns = fr.rx_realtime_ns;
+            continue;
+        } else {
+            continue;
         }
         if (o->cycles > 0u && r->ticks >= o->cycles) {
             r->exit_reason = "cycles done";
@@ -732,8 +785,9 @@ int main(int argc, char **argv)
         write_stats(&o, r, &g_app);
         return FW_EXIT_SETUP;
     }
-    const uint32_t rx_ids[] = {GEAR_CAN_ID_PLANT_STATE, GEAR_CAN_ID_COMMAND};
-    int fd = fw_can_open(o.iface, rx_ids, sizeof rx_ids / sizeof rx_ids[0], o.rx_budget);
+    const uint32_t rx_ids[] = {GEAR_CAN_ID_PLANT_STATE, GEAR_CAN_ID_COMMAND, GEAR_CAN_ID_SIL_TICK};
+    const size_t n_ids = (o.mode == FW_MODE_LOCKSTEP) ? 3u : 2u; /* the tick: lock-step only */
+    int fd = fw_can_open(o.iface, rx_ids, n_ids, o.rx_budget);
     if (fd < 0) {
         r->exit_reason = "cannot open the CAN interface";
         r->exit_status = FW_EXIT_SETUP;

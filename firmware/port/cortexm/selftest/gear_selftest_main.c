@@ -392,7 +392,8 @@ static void app_test(void)
         const gear_can_command_t cm = {.alive_counter = (uint8_t)((i / 10u) % 16u),
                                        .controller = GEAR_DBC_GEAR_COMMAND_CONTROLLER_GPC_CHOICE,
                                        .enable = 1u,
-                                       .reference = raw[GEAR_VEC_W]};
+                                       .reference = raw[GEAR_VEC_W],
+                                       .command_sequence = (uint16_t)((i / 10u) % 4096u)};
         if ((gear_can_pack_plant_state(&sm, state) != 0) || (gear_can_pack_command(&cm, command) != 0)) {
             failures++;
             return;
