@@ -114,7 +114,7 @@ ROWS: tuple[tuple[str, str, str], ...] = (
     ("State-to-torque latency max (us)", "latency_us.max", ".0f"),
     ("Deadline misses (firmware)", "firmware_deadline_misses", "d"),
     ("Rejected frames (firmware, all causes)", "rejected_frames", "d"),
-    ("Torque frames with a bad CRC (plant side)", "counts.torque_bad_crc", "d"),
+    ("Torque frames rejected (actuator side, all causes)", "torque_rejected", "d"),
     ("Samples", "samples", "d"),
     ("Lock-step samples per wall second", "rate_samples_per_s", ".0f"),
 )

@@ -189,7 +189,7 @@ def test_scenario_chaos_before_and_controlled_after(
     )
     # The firmware saw every frame: no rejection, no deadline miss.
     assert m["rejected_frames"] == 0
-    assert m["counts"]["torque_bad_crc"] == 0
+    assert m["torque_rejected"] == 0 and m["driver"]["state"] == "OK"
 
 
 def test_controller_tuning_reaches_the_firmware(batch: Path, metrics: dict[str, dict[str, Any]]) -> None:
@@ -322,7 +322,7 @@ def _readable_logs(d: Path) -> int:
 
 def test_silent_firmware_ends_with_a_clear_error(batch: Path) -> None:
     err = _results(batch)["silent"]["error"]
-    assert err and "no torque frame answering sample 0" in err and "silent" in err
+    assert err and "no answer to the tick of sample 0" in err and "silent" in err
     _readable_logs(batch / "silent")
 
 

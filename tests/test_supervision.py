@@ -104,7 +104,7 @@ def test_range_is_checked_after_the_counter() -> None:
 def test_residual_acceptance_of_random_payloads_agrees_with_its_theory() -> None:
     """2 x 10^5 random payloads at the torque ID, between genuine frames: the measured pass rate of
     each stage (CRC, counter, range, answer) within 4 sigma of the theory; none applied."""
-    theory = residual_acceptance(HOT, 8)
+    theory = residual_acceptance(HOT, DriverConfig().answer_window)
     rng = random.Random(1)
     sup, fw = TorqueSupervisor(DriverConfig(), HOT), Firmware()
     n = 200_000
@@ -130,7 +130,7 @@ def test_residual_acceptance_of_random_payloads_agrees_with_its_theory() -> None
         assert abs(passed[stage] - prev * p) <= 4 * sigma + 1, (stage, passed[stage], prev * p)
         prev = passed[stage]
     assert passed["answer"] == 0  # expected n * theory['all'] = 0.002
-    assert theory["frames_per_acceptance"] > 3e6
+    assert theory["frames_per_acceptance"] > 1e7
 
 
 def test_injector_frame_faults_are_deterministic() -> None:

@@ -30,6 +30,7 @@ import numpy as np
 
 from sil.analysis.lyapunov import benettin
 from sil.analysis.trace import Trace, control_figures, orbit_amplitude, percentiles, read_trace, write_json
+from sil.contract.e2e import Cause
 from sil.model.plant import SAMPLE_TIME, GearParams, IntegratorConfig, PlantKernel
 
 #: Length of the analysis windows (the paper: controller engaged at 500 of 1500 tau).
@@ -89,6 +90,14 @@ def _firmware_counts(run: dict[str, Any]) -> tuple[int | None, int | None]:
     return (int(misses) if misses is not None else None, int(rejected) if rejected is not None else None)
 
 
+def _driver_rejected(run: dict[str, Any]) -> int | None:
+    """Torque frames the actuator side's supervision refused, all causes (a timeout is no frame)."""
+    drv = run.get("driver")
+    if not drv:
+        return None
+    return sum(int(drv.get(c.name.lower(), 0)) for c in Cause if c not in (Cause.NONE, Cause.TIMEOUT))
+
+
 def analyse(
     run_dir: Path, *, window: float = WINDOW_TAU, replay: bool = True, build: Path | None = None
 ) -> dict[str, Any]:
@@ -112,6 +121,9 @@ def analyse(
         "latency_us": percentiles(tr.latency_us),
         "wake_us": run.get("wake_us"),
         "firmware": run.get("firmware", {}),
+        "driver": run.get("driver", {}),
+        "faults": run.get("faults"),
+        "torque_rejected": _driver_rejected(run),
         "error": run.get("error"),
         "uml": run.get("uml", False),
     }

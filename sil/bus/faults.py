@@ -12,13 +12,16 @@ to the firmware (GearPlantState ``state``, GearCommand ``command``), on what the
 to the plant side (GearTorqueCmd ``torque``, GearStatus ``status``), on what its receiver gets of
   the firmware's frame (the frame itself was on the bus; the fault is on the receive path):
   ``drop``, ``delay``, ``duplicate``, ``corrupt``, ``replay`` likewise;
-forgeries at any of our IDs, sent on the bus from a second node (the injector's own socket), before
-  the tick so that they reach the receivers first: ``forge_random`` (random payload), ``forge_counter``
+forgeries at any of our IDs (also the SilTick, ``tick``), sent on the bus from a second node (the
+  injector's own socket), before the tick so that they reach the receivers first:
+  ``forge_random`` (random payload), ``forge_counter``
   (a valid CRC with a repeated counter), ``forge_range`` (a valid CRC and the next counter, a value
   outside its declared range), ``per_sample`` of them per sample;
 events: ``bus_down`` (the interface is set down for the samples, then up), ``kill_firmware`` (the
-  firmware process is killed at ``start`` and restarted ``samples`` later), ``stop_plant`` (the plant
-  sends no state frames for the samples; the tick goes on).
+  firmware process is killed at ``start`` and restarted ``samples`` later), ``hang_firmware`` (the
+  firmware process is stopped, SIGSTOP, at ``start`` and never resumed: the run must end, with the
+  runner's "the firmware is silent"), ``stop_plant`` (the plant sends no state frames for the
+  samples; the tick goes on).
 
 Everything random is drawn from ``random.Random(seed, fault index, sample)``: a campaign is the same
 every time. :class:`Injector` keeps what it did (``log``), which the campaign's verdicts read.
@@ -31,17 +34,20 @@ from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any
 
+from sil.contract import dbc
 from sil.contract.e2e import CRC8_TABLE, id_seed
 from sil.contract.hot import FrameLayout, HotCodec
 from sil.errors import ParameterError, check_choice, check_int
 
 FRAME_KINDS = ("drop", "delay", "duplicate", "corrupt", "replay")
 FORGE_KINDS = ("forge_random", "forge_counter", "forge_range")
-EVENT_KINDS = ("bus_down", "kill_firmware", "stop_plant")
+EVENT_KINDS = ("bus_down", "kill_firmware", "hang_firmware", "stop_plant")
 KINDS = FRAME_KINDS + FORGE_KINDS + EVENT_KINDS
 TO_FIRMWARE = ("state", "command")
 TO_PLANT = ("torque", "status")
 FRAMES = TO_FIRMWARE + TO_PLANT
+#: Frames only a forgery can target: the SIL tick has no frame faults (a lost tick is a hung rig).
+FORGE_ONLY = ("tick",)
 
 
 @dataclass(frozen=True)
@@ -57,8 +63,20 @@ class Fault:
 
     def __post_init__(self) -> None:
         check_choice("kind", self.kind, KINDS)
-        if self.kind not in EVENT_KINDS:
+        if self.kind in FORGE_KINDS:
+            check_choice("frame", self.frame, FRAMES + FORGE_ONLY)
+        elif self.kind not in EVENT_KINDS:
             check_choice("frame", self.frame, FRAMES)
+        if self.kind == "forge_counter" and self.frame == "status":
+            raise ParameterError(
+                "forge_counter needs a frame with one counter: state, command, torque, tick", "frame"
+            )
+        if self.kind == "forge_range" and self.frame not in ("state", "command", "torque"):
+            raise ParameterError(
+                f"forge_range needs a frame with a declared range narrower than its field: state, command, "
+                f"torque, not {self.frame}",
+                "frame",
+            )
         check_int("start", self.start, 0, 10**8)
         check_int("samples", self.samples, 1, 10**8)
         check_int("per_sample", self.per_sample, 1, 10000)
@@ -107,18 +125,28 @@ class Injector:
             "state": codec.state,
             "command": codec.command,
             "torque": codec.torque,
+            "tick": codec.tick,
         }
         self.ids = {
             "state": codec.state.frame_id,
             "command": codec.command.frame_id,
             "torque": codec.torque.frame_id,
             "status": codec.status_id,
+            "tick": codec.tick.frame_id,
         }
         self.history: dict[str, list[tuple[int, bytes]]] = defaultdict(list)  # frames seen, by kind
         self.delayed: dict[int, list[tuple[str, bytes]]] = defaultdict(list)  # due sample -> frames
         self.log: list[dict[str, Any]] = []  # what the injector did
         self.counts: dict[str, int] = defaultdict(int)
         self.last_counter: dict[str, int] = {}
+        self.last_seq: dict[str, int] = {}
+        #: the sequence signal of each frame that has one (the DBC's SEQUENCE_SIGNALS; the tick's Tick)
+        self.seq_signal = {
+            frame: layout.signals[name]
+            for frame, layout in self.layouts.items()
+            for name in (dbc.SEQUENCE_SIGNALS.get(layout.name, "Tick" if frame == "tick" else ""),)
+            if name in layout.signals
+        }
 
     def _rng(self, i: int, k: int, salt: int = 0) -> random.Random:
         return random.Random((self.seed * 1_000_003 + i) * 10_000_019 + k * 31 + salt)
@@ -135,7 +163,7 @@ class Injector:
         self.history[frame].append((k, data))
         if len(self.history[frame]) > 4096:
             del self.history[frame][:2048]
-        self.last_counter[frame] = data[1] & 0x0F if len(data) > 1 else 0
+        self.sent(frame, data)
         out = [data]
         for i, f in enumerate(self.faults):
             if f.kind not in FRAME_KINDS or f.frame != frame or not f.active(k):
@@ -154,6 +182,15 @@ class Injector:
                 out = old[:1] if old else out
             self._note(k, f.kind, frame)
         return out
+
+    def sent(self, frame: str, data: bytes) -> None:
+        """A frame of ``frame`` went on the bus: its counter is what forge_counter repeats, its
+        sequence + 1 what forge_range carries (so that the sequence check passes and RANGE is
+        the cause)."""
+        self.last_counter[frame] = data[1] & 0x0F if len(data) > 1 else 0
+        sig = self.seq_signal.get(frame)
+        if sig is not None and len(data) == 8:
+            self.last_seq[frame] = (int.from_bytes(data, "little") >> sig.start) & sig.mask
 
     def due(self, k: int, frame: str) -> list[bytes]:
         """Delayed frames of ``frame`` that are due at sample k."""
@@ -197,6 +234,10 @@ class Injector:
             bad = rng.randint(s.raw_max + 1, full_max[s.name])  # just outside the declared range
             word = int.from_bytes(payload, "little")
             word = (word & ~(s.mask << s.start)) | ((bad & s.mask) << s.start)
+            seq = self.seq_signal.get(f.frame)
+            if seq is not None:
+                nxt = (self.last_seq.get(f.frame, 0) + 1 + j) & seq.mask
+                word = (word & ~(seq.mask << seq.start)) | (nxt << seq.start)
             payload = bytearray(word.to_bytes(8, "little"))
         payload[1] = (payload[1] & 0xF0) | counter
         return _with_crc(layout, payload)

@@ -33,7 +33,8 @@ class Firmware:
     def start(self) -> None:
         if not self.binary.is_file() or not os.access(self.binary, os.X_OK):
             raise RunError(f"firmware binary {self.binary} not found (build it: ./gear build)")
-        out = self.log_path.open("wb") if self.log_path else subprocess.DEVNULL
+        # appended: a restarted firmware (a fault campaign) keeps its predecessor's log
+        out = self.log_path.open("ab") if self.log_path else subprocess.DEVNULL
         try:
             self.proc = subprocess.Popen(
                 [str(self.binary), *self.argv], stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT
@@ -42,6 +43,22 @@ class Firmware:
             if self.log_path:
                 out.close()  # type: ignore[union-attr]
 
+    @property
+    def ended(self) -> bool:
+        """The process was started and has ended."""
+        return self.proc is not None and self.proc.poll() is not None
+
+    def kill(self) -> int:
+        """SIGKILL (a fault), and its status."""
+        assert self.proc is not None
+        self.proc.kill()
+        return self.proc.wait()
+
+    def hang(self) -> None:
+        """SIGSTOP (a fault: a hung firmware); ``stop()`` still ends it cleanly."""
+        assert self.proc is not None
+        self.proc.send_signal(signal.SIGSTOP)
+
     def check_alive(self) -> None:
         if self.proc is not None and self.proc.poll() is not None:
             raise RunError(
@@ -49,9 +66,11 @@ class Firmware:
             )
 
     def stop(self) -> dict[str, Any]:
-        """SIGTERM, wait, and return its stats JSON (empty when it wrote none)."""
+        """SIGTERM (and SIGCONT, should it be stopped), wait, and return its stats JSON (empty when it
+        wrote none)."""
         if self.proc is not None and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
+            self.proc.send_signal(signal.SIGCONT)
             try:
                 self.proc.wait(timeout=5)
             except subprocess.TimeoutExpired:

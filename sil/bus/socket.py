@@ -25,21 +25,28 @@ MSG_CONFIRM = 0x800  # recvmsg flag of our own frames echoed back (CAN_RAW_RECV_
 
 
 class RawBus:
-    """python-can's SocketcanBus for set-up; its raw socket for the hot path."""
+    """python-can's SocketcanBus for set-up; its raw socket for the hot path.
 
-    def __init__(self, iface: str, ids: list[int]) -> None:
+    ``ids``: the frame IDs this socket receives (a kernel filter: frames of other IDs, e.g. a flood,
+    never reach the process); ``own``: also our own frames of those IDs, echoed with their kernel
+    timestamps (CAN_RAW_RECV_OWN_MSGS); ``rcvbuf``: a receive buffer of that many bytes (a small one
+    makes the kernel drop what a flood queues instead of the process reading it)."""
+
+    def __init__(self, iface: str, ids: list[int], *, own: bool = True, rcvbuf: int | None = None) -> None:
+        filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
+        if not filters:  # a send-only socket: a filter no frame matches (an extended ID on a standard bus)
+            filters = [{"can_id": 0x1FFFFFFF, "can_mask": 0x1FFFFFFF, "extended": True}]
         try:
             self.bus = can.Bus(
-                interface="socketcan",
-                channel=iface,
-                receive_own_messages=True,
-                can_filters=[{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids],
+                interface="socketcan", channel=iface, receive_own_messages=own, can_filters=filters
             )
         except (OSError, can.CanError) as exc:
             raise RunError(
                 f"cannot open CAN interface {iface}: {exc} (is vcan up? see sil/bus/canenv.py)"
             ) from None
         self.sock: socket.socket = self.bus.socket  # type: ignore[attr-defined]
+        if rcvbuf is not None:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
         self.iface = iface
 
     def send(self, can_id: int, data: bytes) -> None:

@@ -35,12 +35,6 @@ STEP_MS = 10
 REACTIONS = ("hold", "zero")
 
 
-def _torque_attribute(attr: str, default: int) -> int:
-    msg = dbc.load_database().get_message_by_name(dbc.TORQUE)
-    attrs = msg.dbc.attributes if msg.dbc is not None else {}
-    return int(attrs[attr].value) if attr in attrs else default
-
-
 @dataclass(frozen=True)
 class DriverConfig:
     """How the actuator driver supervises torque frames; the timeout and resume count default to the
@@ -48,10 +42,10 @@ class DriverConfig:
 
     reaction: str = "hold"
     timeout_steps: int = field(
-        default_factory=lambda: max(1, _torque_attribute("E2E_TimeoutMs", 30) // STEP_MS)
+        default_factory=lambda: max(1, dbc.message_attribute(dbc.TORQUE, "E2E_TimeoutMs") // STEP_MS)
     )
-    resume_frames: int = field(default_factory=lambda: _torque_attribute("E2E_ResumeFrames", 5))
-    answer_window: int = 8
+    resume_frames: int = field(default_factory=lambda: dbc.message_attribute(dbc.TORQUE, "E2E_ResumeFrames"))
+    answer_window: int = 2
 
     def __post_init__(self) -> None:
         check_choice("reaction", self.reaction, REACTIONS)
@@ -76,6 +70,7 @@ class TorqueSupervisor:
         ]
         self.last_good_raw = 0
         self.applied_raw = 0  # what the driver last gave the actuator (counts)
+        self.fresh = False  # the last step had an accepted frame
         self.frames = 0
         self.applied = 0
         self.safe_steps = 0  # steps the driver held the actuator at 0 because of the channel
@@ -121,6 +116,7 @@ class TorqueSupervisor:
         ch = self.channel
         before = ch.state
         fresh = ch.step()
+        self.fresh = fresh
         out: int | None = None
         if ch.state is Supervision.LOST:
             if before is not Supervision.LOST:

@@ -15,7 +15,7 @@ import sys
 from sil.errors import ParameterError
 
 #: The subcommand modules, in the order --help lists them.
-COMMAND_MODULES = ("sil.cli.chaos", "sil.cli.run", "sil.cli.demo", "sil.cli.busload")
+COMMAND_MODULES = ("sil.cli.chaos", "sil.cli.run", "sil.cli.demo", "sil.cli.faults", "sil.cli.busload")
 
 
 class CliError(Exception):

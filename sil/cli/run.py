@@ -142,7 +142,7 @@ def strip_argv(argv: list[str]) -> list[str]:
         if skip:
             skip = False
             continue
-        if i == 0 and a in ("run", "demo"):
+        if i == 0 and a in ("run", "demo", "faults"):
             continue
         if a == "--out":
             skip = True

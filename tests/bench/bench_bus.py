@@ -295,45 +295,48 @@ def syscalls_per_round_trip(variant: str, work: Path, n: int = 400) -> dict[str,
 
 class LockstepPeer:
     """A minimal Python plant stand-in (raw socket, preencoded frames) against gear_fw --mode lockstep:
-    one state frame out, wait for the torque frame that answers it. GPC is enabled by a GearCommand
-    frame every 10 samples, as a plant runner would send it."""
+    one state frame and its SilTick out, wait for the torque frame that answers it. GPC is enabled by a
+    GearCommand frame every 10 samples, as a plant runner would send it."""
 
     def __init__(self, fw: Path, work: Path) -> None:
         from sil.contract.codec import FrameCodec
+        from sil.contract.hot import HotCodec
 
-        codec = FrameCodec()
+        codec, hot = FrameCodec(), HotCodec()
         state = {"X": 0.01, "Y": 0.01}
         self.states = [
             CAN_FRAME.pack(0x020, 8, codec.encode("GearPlantState", state | {"SampleCounter": i}, i % 16))
             for i in range(4096)
         ]
+        self.ticks = [CAN_FRAME.pack(hot.tick.frame_id, 8, hot.pack_tick(i % 16, i)) for i in range(4096)]
         command = {"Controller": 1, "Enable": 1, "Reference": 0.0}
-        self.commands = [CAN_FRAME.pack(0x030, 8, codec.encode("GearCommand", command, k)) for k in range(16)]
+        self.commands = [
+            CAN_FRAME.pack(0x030, 8, codec.encode("GearCommand", command | {"CommandSequence": k}, k % 16))
+            for k in range(4096)
+        ]
         self.stats = work / "gear_fw_lockstep.json"
+        self.bus = _open_bus(0x010)  # before gear_fw starts: its hello is not missed
+        self.sock: socket.socket = self.bus.socket
         self.proc = subprocess.Popen(
             [str(fw), "--iface", "vcan0", "--mode", "lockstep", "--stats", str(self.stats), "--quiet"],
             stdin=subprocess.DEVNULL,
         )
-        self.bus = _open_bus(0x010)
-        self.sock: socket.socket = self.bus.socket
         self.buf = bytearray(CAN_FRAME.size)
         self.view = memoryview(self.buf)
         self.extra = 0
         self.sample = 0
-        # until gear_fw answers sample 0 (its socket bound); its stale ticks also send torque frames
-        self.sock.settimeout(0.05)
-        for _ in range(400):
+        self.sock.settimeout(10.0)
+        try:  # gear_fw's hello: the one tick it runs by itself once it listens
+            self.sock.recv_into(self.view)
+            self.sock.settimeout(2.0)
             self.sock.send(self.states[0])
-            try:
+            self.sock.send(self.ticks[0])
+            self.sock.recv_into(self.view)
+            while not self._fresh():
                 self.sock.recv_into(self.view)
-                if self._fresh():
-                    break
-            except TimeoutError:
-                continue
-        else:
+        except TimeoutError:
             self.close()
-            raise RuntimeError("gear_fw never answered")
-        self.sock.settimeout(2.0)
+            raise RuntimeError("gear_fw never answered") from None
 
     def _fresh(self) -> bool:
         # StaleInput (bit 36) is 0 only on the tick that used a freshly accepted state frame;
@@ -341,8 +344,8 @@ class LockstepPeer:
         return not (int.from_bytes(self.buf[8:16], "little") >> 36) & 1
 
     def phase(self, n: int, timed: bool) -> tuple[list[int], float]:
-        send, recv_into, view, states, commands = (
-            self.sock.send, self.sock.recv_into, self.view, self.states, self.commands,
+        send, recv_into, view, states, ticks, commands = (
+            self.sock.send, self.sock.recv_into, self.view, self.states, self.ticks, self.commands,
         )  # fmt: skip
         rtt: list[int] = []
         clock = time.perf_counter_ns if timed else int
@@ -350,9 +353,10 @@ class LockstepPeer:
         for _ in range(n):
             self.sample += 1
             if self.sample % 10 == 1:
-                send(commands[(self.sample // 10) % 16])
+                send(commands[(self.sample // 10) % 4096])
             t0 = clock()
             send(states[self.sample % 4096])
+            send(ticks[self.sample % 4096])
             recv_into(view)
             while not self._fresh():  # a stale tick's frame
                 self.extra += 1

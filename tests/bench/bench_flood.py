@@ -218,10 +218,18 @@ def _summarise_run(res: dict[str, Any], frames_log: Path, clean: bool) -> dict[s
             "missed_periods": counts.get("deadline_misses"),
             "latency_us": run.get("latency_us"),
             "torque_frames": counts.get("torque_frames"),
-            "torque_bad_crc": counts.get("torque_bad_crc"),
+            "torque_rejected": sum(
+                v
+                for k, v in (run.get("driver") or {}).items()
+                if k in ("length", "crc", "repeat", "jump", "range", "answer")
+            ),
             "torque_answered": counts.get("torque_answered"),
         }
     return s
+
+
+#: The actuator side's rejection causes in run.json's "driver" summary (sil.contract.e2e.Cause).
+REJECT_CAUSES = ("length", "crc", "repeat", "jump", "range", "answer")
 
 
 def inner(args: argparse.Namespace) -> int:
@@ -327,7 +335,7 @@ def summarise(rounds: list[dict[str, Any]], scenarios: list[str]) -> dict[str, A
                     a / b if a and b else None for a, b in zip(pl_p99, ct, strict=True)
                 ],
                 "plant_missed_periods": _fig(runs, name, "plant", "missed_periods"),
-                "plant_torque_bad_crc": _fig(runs, name, "plant", "torque_bad_crc"),
+                "plant_torque_rejected": _fig(runs, name, "plant", "torque_rejected"),
                 "fw_state_rejected": _fig(runs, name, "fw", "state_rejected"),
                 "fw_kernel_drops": _fig(runs, name, "fw", "kernel_drops"),
                 "errors": [e for e in _fig(runs, name, "error") if e],
