@@ -3,12 +3,12 @@ and under full-rate floods on each of our IDs and on random IDs, beside cyclicte
 
 One boot of user-mode Linux (or natively where the host kernel has CAN), one vcan0. Per repetition
 and scenario: start the flood (`cangen vcan0 -g 0 -L 8 -D r -I <id>`, can-utils; none for the
-clean run), run cyclictest at the control period under it, then a real-time SMC run of the rig
-under it (`gear-sil run --controller smc --mode realtime --engage 10 --duration D` as the runner
-does it), stop the flood. The scenarios rotate between repetitions, so load bursts on the host
-(the guest shares 2 CPUs with other work) do not fall on one scenario only. With --baseline, the
-clean scenario also runs with another gear_fw binary (e.g. the one before the frame-triggered
-tick), in the same rounds.
+clean run), then a real-time SMC run of the rig under it (as `gear-sil run --controller smc --mode
+realtime --engage 10 --duration D` runs it) with cyclictest at the control period beside it (same
+guest, same time, same flood), then stop the flood. The scenarios rotate between repetitions, so
+load bursts on the host (the guest shares 2 CPUs with other work) do not fall on one scenario
+only. With --baseline, the clean scenario also runs with another gear_fw binary (e.g. the one
+before the frame-triggered tick), in the same rounds.
 
 Reported per scenario (each figure per repetition, with the median): the firmware's wake-up p99
 (every tick: actual minus requested wake; requested = the state frame's arrival for a frame tick,
@@ -19,7 +19,7 @@ plant: state sent to torque received), the plant runner's wake-up p99 and missed
 later than one period), cyclictest's p99 under the same flood, the p99 ratios against cyclictest,
 and the flood's frame rate on the bus.
 
-    python tests/bench/bench_flood.py --out DIR [--duration S] [--ct-seconds S] [--reps N]
+    python tests/bench/bench_flood.py --out DIR [--duration S] [--reps N]
                                       [--scenarios clean,0x010,...,random] [--baseline PATH] [--build DIR]
 
 Prints a table and writes DIR/bench_flood.json.
@@ -37,6 +37,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,7 @@ PERIOD_US = 10_000
 OUR_IDS = (0x010, 0x020, 0x030, 0x040)
 SCENARIOS = ("clean", *(f"0x{i:03X}" for i in OUR_IDS), "random")
 HIST_KEYS = ("wake_latency_us", "timer_wake_latency_us", "step_time_us", "rx_to_tx_us")
+CT_EXTRA_S = 10.0  # cyclictest runs this much longer than the SIL run it sits beside (its start-up)
 
 
 # ------------------------------------------------------------------------------- inside the guest
@@ -233,40 +235,46 @@ def inner(args: argparse.Namespace) -> int:
     shm = Path("/dev/shm")
     work = Path(tempfile.mkdtemp(prefix="bench_flood-", dir=shm if shm.is_dir() else out))
     scenarios = args.scenarios.split(",")
-    ct_cycles = max(100, int(args.ct_seconds * 1e6 / PERIOD_US))
+    ct_cycles = int((args.duration + CT_EXTRA_S) * 1e6 / PERIOD_US)
     rounds: list[dict[str, Any]] = []
     for rep in range(args.reps):
         order = scenarios[rep % len(scenarios) :] + scenarios[: rep % len(scenarios)]
         for scenario in order:
             flood = _start_flood(scenario)
+            entry: dict[str, Any] = {"rep": rep, "scenario": scenario}
             try:
                 time.sleep(0.5 if flood else 0.0)  # the flood at full rate before measuring
-                f0, t0 = _bus_frames(), time.monotonic()
-                print(
-                    f"[bench_flood] rep {rep + 1}/{args.reps} {scenario}: cyclictest {ct_cycles} cycles",
-                    file=sys.stderr,
-                    flush=True,
-                )
-                bins, over, mx, ct_cmd = cyclictest(ct_cycles, PERIOD_US, work)
-                bus_rate = (_bus_frames() - f0) / (time.monotonic() - t0)
-                entry: dict[str, Any] = {
-                    "rep": rep,
-                    "scenario": scenario,
-                    "bus_frames_per_s": round(bus_rate),
-                    "cyclictest": _hist_summary(bins, over, mx) | {"command": ct_cmd},
-                }
                 for name, binary in binaries.items():
                     if name != "new" and scenario != "clean":
                         continue
                     print(
                         f"[bench_flood] rep {rep + 1}/{args.reps} {scenario}: SIL run, {name} gear_fw "
-                        f"{args.duration:g} s",
+                        f"{args.duration:g} s, cyclictest beside it",
                         file=sys.stderr,
                         flush=True,
                     )
                     run_dir = work / f"rep{rep}-{scenario}-{name}"
-                    res = _sil_run(binary, run_dir, args.duration)
+                    if flood is None and scenario != "clean":
+                        flood = _start_flood(scenario)  # stopped after a run that overran
+                    ct: list[Any] = []
+                    ct_thread = threading.Thread(
+                        target=lambda out_=ct: out_.append(cyclictest(ct_cycles, PERIOD_US, work))
+                    )
+                    f0, t0 = _bus_frames(), time.monotonic()
+                    ct_thread.start()
+                    res, overran = _sil_run_bounded(binary, run_dir, args.duration, flood)
+                    bus_rate = (_bus_frames() - f0) / (time.monotonic() - t0)
+                    flood = None if overran else flood
+                    ct_thread.join()
+                    bins, over, mx, ct_cmd = ct[0]
+                    late = sum(n for us, n in bins.items() if us >= PERIOD_US) + over
                     entry[name] = _summarise_run(res, run_dir / "frames.log", scenario == "clean")
+                    entry[name] |= {
+                        "runner_overran": overran,
+                        "bus_frames_per_s": round(bus_rate),
+                        "cyclictest": _hist_summary(bins, over, mx)
+                        | {"command": ct_cmd, "missed_periods": late},
+                    }
                     shutil.rmtree(run_dir, ignore_errors=True)  # flood logs are large; the figures are kept
             finally:
                 _stop(flood)
@@ -302,14 +310,15 @@ def summarise(rounds: list[dict[str, Any]], scenarios: list[str]) -> dict[str, A
             runs = [r for r in rows if name in r]
             if not runs:
                 continue
-            ct = _fig(runs, "cyclictest", "p99")
+            ct = _fig(runs, name, "cyclictest", "p99")
             fw_p99 = _fig(runs, name, "fw", "wake_us", "p99")
             pl_p99 = _fig(runs, name, "plant", "wake_us", "p99")
             key = sc if name == "new" else f"{sc} (baseline gear_fw)"
             table[key] = {
                 "reps": len(runs),
-                "bus_frames_per_s": _fig(runs, "bus_frames_per_s"),
+                "bus_frames_per_s": _fig(runs, name, "bus_frames_per_s"),
                 "cyclictest_p99_us": ct,
+                "cyclictest_missed_periods": _fig(runs, name, "cyclictest", "missed_periods"),
                 "fw_wake_p99_us": fw_p99,
                 "fw_wake_p99_vs_cyclictest": [
                     a / b if a and b else None for a, b in zip(fw_p99, ct, strict=True)
@@ -386,8 +395,6 @@ def outer(args: argparse.Namespace) -> int:
         str(build),
         "--duration",
         str(args.duration),
-        "--ct-seconds",
-        str(args.ct_seconds),
         "--reps",
         str(args.reps),
         "--scenarios",
@@ -396,7 +403,7 @@ def outer(args: argparse.Namespace) -> int:
     if args.baseline:
         argv += ["--baseline", str(Path(args.baseline).resolve())]
     n_sc = len(args.scenarios.split(","))
-    per_run = args.ct_seconds + args.duration + 60 + 120 + 30  # cyclictest + a bounded run + its stop
+    per_run = args.duration + 60 + 120 + 30  # a bounded run and its stop
     timeout = args.reps * (n_sc + (1 if args.baseline else 0)) * per_run + 600
     t0 = time.monotonic()
     load_before = os.getloadavg()[0]
@@ -425,7 +432,7 @@ def outer(args: argparse.Namespace) -> int:
         "wall_s": round(time.monotonic() - t0, 1),
         "settings": {
             "duration_s": args.duration,
-            "cyclictest_s": args.ct_seconds,
+            "cyclictest": f"beside each SIL run, {CT_EXTRA_S:g} s longer",
             "reps": args.reps,
             "period_us": PERIOD_US,
             "controller": "smc",
@@ -441,7 +448,7 @@ def outer(args: argparse.Namespace) -> int:
         f"bench_flood ({res['environment']}, {args.reps} rep(s) of {args.duration:g} s; median [min..max]):"
     )
     head = (
-        f"  {'scenario':28s} {'bus/s':>7s} {'ct p99':>7s} {'fw p99':>7s} {'x ct':>5s} {'fw miss':>7s} "
+        f"  {'scenario':28s} {'bus/s':>7s} {'ct p99':>7s} {'ct miss':>7s} {'fw p99':>7s} {'x ct':>5s} {'fw miss':>7s} "
         f"{'stale %':>8s} {'fw lat50':>8s} {'pl lat50':>8s} {'pl p99':>8s} {'x ct':>5s} {'pl miss':>7s}"
     )
     print(head)
@@ -450,6 +457,7 @@ def outer(args: argparse.Namespace) -> int:
         share = m["fw_stream_stale_share"]
         print(
             f"  {sc:28s} {_fmt(m['bus_frames_per_s']):>7s} {_fmt(m['cyclictest_p99_us']):>7s} "
+            f"{_fmt(m['cyclictest_missed_periods']):>7s} "
             f"{_fmt(m['fw_wake_p99_us']):>7s} {_fmt(m['fw_wake_p99_vs_cyclictest'], '.1f'):>5s} "
             f"{_fmt(m['fw_missed_periods']):>7s} {_fmt(None if share is None else 100 * share, '.3f'):>8s} "
             f"{_fmt(m['fw_state_to_torque_p50_us']):>8s} {_fmt(m['plant_state_to_torque_p50_us']):>8s} "
@@ -470,7 +478,6 @@ def main() -> int:
     p.add_argument("--out", default=str(ROOT / "out" / "bench"), help="folder of bench_flood.json")
     p.add_argument("--build", default=os.environ.get("GEAR_BUILD", str(ROOT / "build")), help="host build")
     p.add_argument("--duration", type=float, default=60.0, help="seconds of each real-time SIL run")
-    p.add_argument("--ct-seconds", type=float, default=20.0, help="seconds of each cyclictest run")
     p.add_argument("--reps", type=int, default=2, help="repetitions of every scenario")
     p.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated: clean, an ID, random")
     p.add_argument("--baseline", default=None, help="another gear_fw binary for the clean scenario")
@@ -488,8 +495,8 @@ def main() -> int:
                 int(sc, 16)
             except ValueError:
                 p.error(f"--scenarios: {sc!r} is not clean, random or a hex ID")
-    if not (1.0 <= args.duration <= 3600 and 1.0 <= args.ct_seconds <= 3600 and 1 <= args.reps <= 20):
-        p.error("--duration and --ct-seconds must be in [1, 3600] s, --reps in [1, 20]")
+    if not (1.0 <= args.duration <= 3600 and 1 <= args.reps <= 20):
+        p.error("--duration must be in [1, 3600] s, --reps in [1, 20]")
     return inner(args) if args.inner else outer(args)
 
 
