@@ -448,8 +448,9 @@ def outer(args: argparse.Namespace) -> int:
         f"bench_flood ({res['environment']}, {args.reps} rep(s) of {args.duration:g} s; median [min..max]):"
     )
     head = (
-        f"  {'scenario':28s} {'bus/s':>7s} {'ct p99':>7s} {'ct miss':>7s} {'fw p99':>7s} {'x ct':>5s} {'fw miss':>7s} "
-        f"{'stale %':>8s} {'fw lat50':>8s} {'pl lat50':>8s} {'pl p99':>8s} {'x ct':>5s} {'pl miss':>7s}"
+        f"  {'scenario':28s} {'bus/s':>7s} {'ct p99':>7s} {'ct miss':>7s} {'fw p99':>7s} {'x ct':>5s} "
+        f"{'fw miss':>7s} {'stale %':>8s} {'fw lat50':>8s} {'pl lat50':>8s} {'pl p99':>8s} {'x ct':>5s} "
+        f"{'pl miss':>7s}"
     )
     print(head)
     for sc, t in res["table"].items():
