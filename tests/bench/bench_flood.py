@@ -422,14 +422,23 @@ def outer(args: argparse.Namespace) -> int:
         )
         return 1
     rounds = json.loads(inner_file.read_text())
-    inner_file.unlink()
-    scenarios = args.scenarios.split(",")
-    res = {
-        "benchmark": "bench_flood",
+    raw = out / "bench_flood.rounds.json"
+    inner_file.replace(raw)  # the raw figures stay, whatever happens below
+    meta = {
         "environment": "user-mode Linux (vcan0 in the guest)" if run.used_uml else "native vcan0",
         "host_kernel": platform.release(),
         "host_load_avg_1min": [load_before, os.getloadavg()[0]],
         "wall_s": round(time.monotonic() - t0, 1),
+    }
+    return report(rounds, args, meta, out)
+
+
+def report(rounds: list[dict[str, Any]], args: argparse.Namespace, meta: dict[str, Any], out: Path) -> int:
+    """The table and the JSON from the rounds (also from a kept bench_flood.rounds.json: --summarise)."""
+    scenarios = args.scenarios.split(",")
+    res = {
+        "benchmark": "bench_flood",
+        **meta,
         "settings": {
             "duration_s": args.duration,
             "cyclictest": f"beside each SIL run, {CT_EXTRA_S:g} s longer",
@@ -444,9 +453,7 @@ def outer(args: argparse.Namespace) -> int:
         "rounds": rounds,
     }
     (out / "bench_flood.json").write_text(json.dumps(res, indent=1) + "\n")
-    print(
-        f"bench_flood ({res['environment']}, {args.reps} rep(s) of {args.duration:g} s; median [min..max]):"
-    )
+    print(f"bench_flood ({res['environment']}, {args.reps} rep(s) of {args.duration:g} s; medians):")
     head = (
         f"  {'scenario':28s} {'bus/s':>7s} {'ct p99':>7s} {'ct miss':>7s} {'fw p99':>7s} {'x ct':>5s} "
         f"{'fw miss':>7s} {'stale %':>8s} {'fw lat50':>8s} {'pl lat50':>8s} {'pl p99':>8s} {'x ct':>5s} "
@@ -482,6 +489,9 @@ def main() -> int:
     p.add_argument("--reps", type=int, default=2, help="repetitions of every scenario")
     p.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated: clean, an ID, random")
     p.add_argument("--baseline", default=None, help="another gear_fw binary for the clean scenario")
+    p.add_argument(
+        "--summarise", metavar="ROUNDS_JSON", help="only the table and JSON from a kept rounds file"
+    )
     p.add_argument("--inner", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--one-run", nargs=3, metavar=("BINARY", "OUT", "DURATION"), help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -498,6 +508,11 @@ def main() -> int:
                 p.error(f"--scenarios: {sc!r} is not clean, random or a hex ID")
     if not (1.0 <= args.duration <= 3600 and 1 <= args.reps <= 20):
         p.error("--duration must be in [1, 3600] s, --reps in [1, 20]")
+    if args.summarise:
+        rounds = json.loads(Path(args.summarise).read_text())
+        out = Path(args.out).resolve()
+        out.mkdir(parents=True, exist_ok=True)
+        return report(rounds, args, {"environment": "from " + args.summarise}, out)
     return inner(args) if args.inner else outer(args)
 
 
