@@ -26,7 +26,7 @@ from sil.contract.codec import (
     SignalRangeError,
     UnknownFrameError,
 )
-from sil.contract.e2e import AliveCounterMonitor, CounterResult, crc8_j1850, e2e_crc
+from sil.contract.e2e import AliveCounterMonitor, Cause, CounterResult, Supervision, crc8_j1850, e2e_crc
 
 LSB = 1e-5
 ELENGTH, ECRC, ERANGE = -2, -3, -4  # GEAR_CAN_E* in firmware/can/gear_can.h
@@ -53,6 +53,7 @@ class Command(ctypes.Structure):  # struct gear_dbc_gear_command_t
         ("controller", c_u8),
         ("enable", c_u8),
         ("reference", c_i32),
+        ("command_sequence", c_u16),
     ]
 
 
@@ -71,7 +72,11 @@ GOLDEN = {
         3,
         "4803cbf306bc0a00",
     ),  # fmt: skip
-    "GearCommand": ({"Controller": "GPC", "Enable": 1, "Reference": 0.25}, 15, "4a5fa86100000000"),
+    "GearCommand": (
+        {"Controller": "GPC", "Enable": 1, "Reference": 0.25, "CommandSequence": 0},
+        15,
+        "4a5fa86100000000",
+    ),
     "GearStatus": (
         {
             "Page": 1,
@@ -184,7 +189,9 @@ def test_sender_and_receiver_count_by_cause() -> None:
         rx.accept(frames[7][0], frames[7][1][:7])
     with pytest.raises(UnknownFrameError):
         rx.accept(0x7FF, frames[7][1])
-    assert rx.rejected == {"repeat": 1, "jump": 1, "CrcError": 1, "DlcError": 1, "UnknownFrameError": 1}
+    assert rx.rejected == {"repeat": 1, "jump": 1, "crc": 1, "length": 1, "unknown": 1}
+    ch = rx.channels[frames[0][0]]  # the one E2E receiver's channel of that ID, with its state
+    assert (ch.accepted, ch.counts[Cause.JUMP], ch.state) == (4, 1, Supervision.RECOVERING)
     # a refused encode does not move the sender's counter
     with pytest.raises(SignalRangeError):
         tx.frame("GearPlantState", {"X": math.nan, "Y": 0.0, "SampleCounter": 0})
@@ -277,7 +284,9 @@ def test_command_both_ways(lib: ctypes.CDLL, w: float, ctrl: int, en: int, cnt: 
         lib,
         "command",
         Command,
-        codec.encode("GearCommand", {"Controller": ctrl, "Enable": en, "Reference": w}, cnt),
+        codec.encode(
+            "GearCommand", {"Controller": ctrl, "Enable": en, "Reference": w, "CommandSequence": 0}, cnt
+        ),
     )
     assert rc == 0 and abs(m.reference * LSB - w) <= LSB and (m.controller, m.enable) == (ctrl, en)
 
@@ -334,7 +343,9 @@ def test_python_encode_bad_values(signals: dict, match: str) -> None:
 
 
 def test_python_bad_frames() -> None:
-    good = codec.encode("GearCommand", {"Controller": "SMC", "Enable": 1, "Reference": 0.0}, 2)
+    good = codec.encode(
+        "GearCommand", {"Controller": "SMC", "Enable": 1, "Reference": 0.0, "CommandSequence": 0}, 2
+    )
     with pytest.raises(UnknownFrameError, match="0x123"):
         codec.decode(0x123, good)
     with pytest.raises(UnknownFrameError):
@@ -349,7 +360,11 @@ def test_python_bad_frames() -> None:
         codec.decode(0x020, good)
     for bad_counter in (-1, 16, 1.0, True):
         with pytest.raises(SignalRangeError, match="alive counter"):
-            codec.encode("GearCommand", {"Controller": 0, "Enable": 0, "Reference": 0.0}, bad_counter)  # type: ignore[arg-type]
+            codec.encode(
+                "GearCommand",
+                {"Controller": 0, "Enable": 0, "Reference": 0.0, "CommandSequence": 0},
+                bad_counter,
+            )  # type: ignore[arg-type]
     # Controller = 3 with a good CRC: refused on decode
     bad = bytearray(good)
     bad[1] |= 0x30
@@ -381,10 +396,11 @@ def test_receiver_checks_counter_before_range() -> None:
     that still moves the counter reference, so the next frame is not also counted as a jump."""
     rx = FrameReceiver()
     rx.accept(*FrameSender().frame("GearCommand", {"Controller": 1, "Enable": 1, "Reference": 0.0}))
-    bad = bytearray(codec.encode("GearCommand", {"Controller": 1, "Enable": 1, "Reference": 0.0}, 1))
+    cmd = {"Controller": 1, "Enable": 1, "Reference": 0.0, "CommandSequence": 1}
+    bad = bytearray(codec.encode("GearCommand", cmd, 1))
     bad[1] |= 0x30  # Controller = 3
     bad[0] = e2e_crc(codec.data_id(0x030), bytes(bad))
     with pytest.raises(SignalRangeError):
         rx.accept(0x030, bytes(bad))
-    rx.accept(0x030, codec.encode("GearCommand", {"Controller": 2, "Enable": 1, "Reference": 0.5}, 2))
-    assert rx.rejected == {"SignalRangeError": 1}
+    rx.accept(0x030, codec.encode("GearCommand", {**cmd, "Controller": 2, "CommandSequence": 2}, 2))
+    assert rx.rejected == {"range": 1}
