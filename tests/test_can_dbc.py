@@ -1,4 +1,5 @@
-"""The DBC is the contract: it loads strictly and quietly, and holds the fixed decisions of INTERFACES.md."""
+"""The DBC is the contract: it loads strictly and quietly, and holds the fixed decisions (IDs, data IDs,
+resolutions, ranges, supervision rules) that the C and Python codecs follow."""
 
 from __future__ import annotations
 
@@ -101,6 +102,22 @@ def test_data_ids_match_the_c_codec() -> None:
         "SIL_TICK": "SilTick",
     }
     assert {by_name[k]: v for k, v in c_ids.items()} == {n: codec.data_id(n) for n in by_name.values()}
+
+
+def test_torque_range_in_counts_is_the_dbcs_everywhere_it_is_written() -> None:
+    """GEAR_CAN_TORQUE_RAW_MAX (gear_can.h) and its mirrors in the batch kernel and the self-test's
+    host vectors are the DBC's Torque range over its scale."""
+    sig = FrameCodec().db.get_message_by_name("GearTorqueCmd").get_signal_by_name("Torque")
+    want = round(sig.maximum / sig.scale)
+    assert round(-sig.minimum / sig.scale) == want
+    header = (ROOT / "firmware/can/gear_can.h").read_text()
+    found = re.search(r"#define GEAR_CAN_TORQUE_RAW_MAX (\d+)", header)
+    assert found is not None and int(found.group(1)) == want
+    assert "GEAR_CAN_TORQUE_RAW_MAX" in (ROOT / "firmware/app/gear_app.c").read_text()
+    mirror = re.search(r"#define TORQUE_RAW_MAX (\d+)", (ROOT / "batch/gear_batch.c").read_text())
+    assert mirror is not None and int(mirror.group(1)) == want
+    vectors = (ROOT / "firmware/port/cortexm/tools/gear_vectors_host.c").read_text()
+    assert {int(v) for v in re.findall(r"u_cmd [<>] -?(\d+)", vectors)} <= {want}
 
 
 @pytest.mark.parametrize(

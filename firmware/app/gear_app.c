@@ -2,9 +2,9 @@
 
 #include <string.h>
 
-/* The torque field's declared range [-4.0, 4.0] in counts: the controller output is clamped to it
- * (and flagged Saturated) so the codec never has to refuse a torque frame. */
-#define TORQUE_RAW_MAX 400000
+/* The controller output is clamped to the torque field's declared range (and flagged Saturated) so
+ * the codec never has to refuse a torque frame. */
+#define TORQUE_RAW_MAX GEAR_CAN_TORQUE_RAW_MAX
 
 static uint32_t inc_sat32(uint32_t v) { return (v == UINT32_MAX) ? v : v + 1u; }
 static uint16_t inc_sat16(uint16_t v) { return (v == UINT16_MAX) ? v : (uint16_t)(v + 1u); }

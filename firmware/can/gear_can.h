@@ -39,6 +39,10 @@
 #define GEAR_CAN_ECRC 3    /* E2E CRC mismatch */
 #define GEAR_CAN_ERANGE 4  /* a signal outside its DBC range [min, max] (e.g. |x| > 5.0, Controller 3) */
 
+/* The Torque signal's declared range [-4.0, 4.0] in counts (the DBC's minimum and maximum over its
+ * scale 1e-5; tests/test_can_dbc.py checks it and every mirror of it against the DBC). */
+#define GEAR_CAN_TORQUE_RAW_MAX 400000
+
 typedef struct gear_dbc_gear_torque_cmd_t gear_can_torque_cmd_t;
 typedef struct gear_dbc_gear_plant_state_t gear_can_plant_state_t;
 typedef struct gear_dbc_gear_command_t gear_can_command_t;
