@@ -18,6 +18,7 @@ import linux_port_driver as drv
 import pytest
 
 from sil.bus import canenv
+from sil.core import TUNING_FIELDS
 
 pytestmark = pytest.mark.slow  # a user-mode Linux boot
 
@@ -229,11 +230,17 @@ def test_help_lists_every_option_with_range_and_default(build_dir: Path) -> None
         "--gpc-d",
         "--gpc-lambda",
         "--gpc-x-gain",
+        "--gpc-constrained",
+        "--gpc-u-max",
+        "--gpc-du-max",
+        "--gpc-qp-iter-max",
         "--smc-k",
         "--smc-phi",
         "--help",
     ):
         assert name in lines, name
+    # every tuning value the rig may pass (RunConfig.firmware_tuning_args) is an option of gear_fw
+    assert {"--" + k.replace("_", "-") for k in TUNING_FIELDS} <= set(lines)
     assert "range [100, 1e+06]; default 10000" in lines["--period-us"]
     assert "range [0.01, 10]; default 0.02" in lines["--smc-phi"]  # gear_smc_default_cfg's phi
     assert "range [0, 4]; default 0" in lines["--gpc-d"]  # GEAR_GPC_D_MAX
@@ -246,6 +253,10 @@ def test_help_lists_every_option_with_range_and_default(build_dir: Path) -> None
         (["--smc-phi", "nan"], "--smc-phi nan: not a number in [0.01, 10]"),
         (["--gpc-lambda", "0"], "--gpc-lambda 0: not a number in [1e-12, 1e+06]"),
         (["--gpc-d", "31"], "--gpc-d 31: not an integer in [0, 4]"),
+        (["--gpc-constrained", "2"], "--gpc-constrained 2: not an integer in [0, 1]"),
+        (["--gpc-u-max", "0"], "--gpc-u-max 0: not a number in [1e-06, 8]"),
+        (["--gpc-du-max", "9"], "--gpc-du-max 9: not a number in [1e-06, 8]"),
+        (["--gpc-qp-iter-max", "0"], "--gpc-qp-iter-max 0: not an integer in [1, 64]"),
         (["--period-us", "99"], "--period-us 99: not an integer in [100, 1e+06]"),
         (["--prio", "1.5"], "--prio 1.5: not an integer in [1, 99]"),
         (["--rx-budget", "0"], "--rx-budget 0: not an integer in [1, 4096]"),
@@ -274,27 +285,30 @@ def test_bad_options_name_the_option_and_range_and_exit_2(
     assert not stats.exists()  # nothing started
 
 
+UNCONSTRAINED_EDGES = ["--gpc-d", "4", "--gpc-lambda", "1e-12", "--gpc-x-gain", "10", "--smc-k", "10"]
+CONSTRAINED_EDGES = [
+    "--gpc-constrained",
+    "1",
+    "--gpc-u-max",
+    "1e-6",
+    "--gpc-du-max",
+    "8",
+    "--gpc-qp-iter-max",
+    "64",
+]
+
+
 @pytest.mark.parametrize("numeric", ["float", "fixed"])
-def test_range_edges_are_accepted_by_the_core(build_dir: Path, tmp_path: Path, numeric: str) -> None:
+@pytest.mark.parametrize(
+    "edges", [UNCONSTRAINED_EDGES, CONSTRAINED_EDGES], ids=["unconstrained", "constrained"]
+)
+def test_range_edges_are_accepted_by_the_core(
+    build_dir: Path, tmp_path: Path, numeric: str, edges: list[str]
+) -> None:
     """The table's ranges are the core's: the edge values pass gear_app_init, so the process goes on
     to open the bus (exit 3 only where this kernel has no CAN, and never 'refused by gear_app_init')."""
     stats = tmp_path / "stats.json"
-    edges = [
-        "--gpc-d",
-        "4",
-        "--gpc-lambda",
-        "1e-12",
-        "--gpc-x-gain",
-        "10",
-        "--smc-k",
-        "10",
-        "--smc-phi",
-        "0.01",
-        "--idle-timeout-s",
-        "0.01",
-        "--mode",
-        "lockstep",
-    ]
+    edges = [*edges, "--smc-phi", "0.01", "--idle-timeout-s", "0.01", "--mode", "lockstep"]
     proc = subprocess.run(
         [str(_fw(build_dir, numeric)), "--iface", "nosuch0", "--no-rt", "--stats", str(stats), *edges],
         capture_output=True,
@@ -306,3 +320,19 @@ def test_range_edges_are_accepted_by_the_core(build_dir: Path, tmp_path: Path, n
         proc.returncode == 3
         and json.loads(stats.read_text())["exit_reason"] == "cannot open the CAN interface"
     )
+
+
+def test_a_refused_combination_names_the_value_and_its_range(build_dir: Path, tmp_path: Path) -> None:
+    """A value inside the option's own range that the core refuses given the others (the QP's
+    conditioning bound on lambda when constrained): exit 3 before the bus, the field and its range."""
+    stats = tmp_path / "stats.json"
+    proc = subprocess.run(
+        [str(_fw(build_dir)), "--iface", "nosuch0", "--no-rt", "--stats", str(stats),
+         "--gpc-constrained", "1", "--gpc-lambda", "1e-12"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )  # fmt: skip
+    assert proc.returncode == 3
+    assert "gpc.lambda = 1e-12, allowed [0.001, 1e+06]" in proc.stderr
+    assert json.loads(stats.read_text())["exit_reason"] == "gear_app_init failed"

@@ -33,6 +33,10 @@ typedef enum {
     OPT_GPC_D,
     OPT_GPC_LAMBDA,
     OPT_GPC_X_GAIN,
+    OPT_GPC_CONSTRAINED,
+    OPT_GPC_U_MAX,
+    OPT_GPC_DU_MAX,
+    OPT_GPC_QP_ITER_MAX,
     OPT_SMC_K,
     OPT_SMC_PHI,
     OPT_PHASE_LEAD_US, /* removed: a clear error */
@@ -75,6 +79,12 @@ static const opt_spec_t SPECS[] = {
     {"gpc-d", OPT_GPC_D, KIND_UINT, "N", 0, GEAR_GPC_D_MAX, "GPC model dead time d in samples (N1 = d + 1)"},
     {"gpc-lambda", OPT_GPC_LAMBDA, KIND_REAL, "L", GPC_LAMBDA_MIN, GPC_LAMBDA_MAX, "GPC control weight lambda"},
     {"gpc-x-gain", OPT_GPC_X_GAIN, KIND_REAL, "G", 0, 10, "GPC outer x gain"},
+    {"gpc-constrained", OPT_GPC_CONSTRAINED, KIND_UINT, "0|1", 0, 1,
+     "1: the GPC's moves from the QP with |u| <= u_max and |du| <= du_max over the horizon"},
+    {"gpc-u-max", OPT_GPC_U_MAX, KIND_REAL, "U", 1e-6, 8, "GPC torque limit u_max (a clip when unconstrained)"},
+    {"gpc-du-max", OPT_GPC_DU_MAX, KIND_REAL, "DU", 1e-6, 8, "GPC torque change limit per sample du_max"},
+    {"gpc-qp-iter-max", OPT_GPC_QP_ITER_MAX, KIND_UINT, "N", 1, GEAR_GPC_QP_ITER_MAX,
+     "GPC QP working-set changes per step (beyond: a feasible move, flagged capped)"},
     {"smc-k", OPT_SMC_K, KIND_REAL, "K", 0, 10, "SMC reaching gain k"},
     {"smc-phi", OPT_SMC_PHI, KIND_REAL, "P", 0.01, 10, "SMC boundary-layer width phi"},
     {"phase-lead-us", OPT_PHASE_LEAD_US, KIND_UINT, "US", 0, 0, NULL},
@@ -144,6 +154,18 @@ static void value_text(const fw_opts_t *o, opt_id_t id, char *buf, size_t n)
         break;
     case OPT_GPC_X_GAIN:
         snprintf(buf, n, "%g", gpc->x_gain);
+        break;
+    case OPT_GPC_CONSTRAINED:
+        snprintf(buf, n, "%u", (unsigned)gpc->constrained);
+        break;
+    case OPT_GPC_U_MAX:
+        snprintf(buf, n, "%g", gpc->u_max);
+        break;
+    case OPT_GPC_DU_MAX:
+        snprintf(buf, n, "%g", gpc->du_max);
+        break;
+    case OPT_GPC_QP_ITER_MAX:
+        snprintf(buf, n, "%u", (unsigned)gpc->qp_iter_max);
         break;
     case OPT_SMC_K:
         snprintf(buf, n, "%g", smc->k);
@@ -332,6 +354,18 @@ int fw_opts_parse(int argc, char **argv, fw_opts_t *o, FILE *out, FILE *err)
             break;
         case OPT_GPC_X_GAIN:
             o->app.ctrl.gpc.x_gain = x;
+            break;
+        case OPT_GPC_CONSTRAINED:
+            o->app.ctrl.gpc.constrained = (uint8_t)n;
+            break;
+        case OPT_GPC_U_MAX:
+            o->app.ctrl.gpc.u_max = x;
+            break;
+        case OPT_GPC_DU_MAX:
+            o->app.ctrl.gpc.du_max = x;
+            break;
+        case OPT_GPC_QP_ITER_MAX:
+            o->app.ctrl.gpc.qp_iter_max = (uint16_t)n;
             break;
         case OPT_SMC_K:
             o->app.ctrl.smc.k = x;

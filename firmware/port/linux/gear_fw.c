@@ -776,10 +776,17 @@ int main(int argc, char **argv)
 
     int rc = gear_app_init(&g_app, &o.app);
     if (rc != 0) {
-        fprintf(stderr,
-                "gear_fw: the configuration was refused by gear_app_init (%d): a --gpc-* / --smc-* value is "
-                "out of range (see firmware/core/gear_gpc.h, gear_smc.h)\n",
-                rc);
+        gear_cfg_issue_t issue;
+        memset(&issue, 0, sizeof issue);
+        (void)gear_ctrl_cfg_check(&o.app.ctrl, &issue); /* which value, and its range given the others */
+        if (issue.param != NULL) {
+            fprintf(stderr,
+                    "gear_fw: the configuration was refused by gear_app_init (%d): %s = %g, allowed [%g, %g] "
+                    "(%s); see firmware/core/gear_gpc.h, gear_smc.h\n",
+                    rc, issue.param, issue.value, issue.min, issue.max, issue.why != NULL ? issue.why : "");
+        } else {
+            fprintf(stderr, "gear_fw: the configuration was refused by gear_app_init (%d)\n", rc);
+        }
         r->exit_reason = "gear_app_init failed";
         r->exit_status = FW_EXIT_SETUP;
         write_stats(&o, r, &g_app);
