@@ -527,6 +527,7 @@ def run_scenario(
     iface: str = "vcan0",
     controller: str = "gpc",
     overrides: Mapping[str, Any] | None = None,
+    duration: float = DURATION,
 ) -> None:
     """One scenario on the bus (vcan must exist here): the run directory with the runner's files,
     candump.log and scenario.json (the run's end: error and the exit status gear-sil run gives)."""
@@ -536,7 +537,7 @@ def run_scenario(
     out.mkdir(parents=True, exist_ok=True)
     cfg = RunConfig(
         controller=controller,
-        duration=DURATION,
+        duration=duration,
         engage=ENGAGE,
         faults=sc.faults,
         fault_seed=1,

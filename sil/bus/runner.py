@@ -68,6 +68,9 @@ from sil.scenario import COMMAND_EVERY, CONTROLLERS, Scenario
 PERIOD_NS = 10_000_000  # real-time mode: one sample of 0.01 tau in 10 ms
 #: Lock-step: an answer naming one of our state frames of the last this many samples answers a late
 #: frame of ours (a delay fault); any other is an answer to a frame the plant never sent.
+#: The payloads the injector's node sent at the plant side's receive IDs in one sample.
+Forged = set[bytes] | frozenset[bytes]
+NO_FORGERIES: frozenset[bytes] = frozenset()
 LATE_SAMPLES = 64
 MODES = ("lockstep", "realtime")
 
@@ -153,6 +156,8 @@ class Runner:
             "foreign_answers": 0,
             "late_answers": 0,
             "forged_applied": 0,
+            "forged_accepted": 0,
+            "forged_status_accepted": 0,
             "status_frames": 0,
             "status_rejected": 0,
             "plant_clamped": 0,
@@ -229,25 +234,30 @@ class Runner:
             self._log.add(time.time(), can_id, data, False)
         return True
 
-    def _status_rx(self, ts: float, data: bytes) -> None:
-        """A status frame through the one E2E receiver: only accepted pages are kept."""
+    def _status_rx(self, ts: float, data: bytes, forged: Forged) -> None:
+        """A status frame through the one E2E receiver: only accepted pages are kept (``forged``:
+        the payloads the injector's node sent at our IDs this sample, for the count of forgeries
+        let through)."""
         self.counts["status_frames"] += 1
         ch = self.status_channel
         if ch.e2e(data) is Cause.NONE:
             ch.accept()
             self.status_frames.append((ts, data))
+            if data in forged:
+                self.counts["forged_status_accepted"] += 1
         else:
             self.counts["status_rejected"] += 1
 
-    def _torque_rx(self, data: bytes, t_arrival: float, forged: set[bytes]) -> None:
+    def _torque_rx(self, data: bytes, t_arrival: float, forged: Forged) -> None:
         """A torque frame through the actuator driver's supervision; applied if the driver says so."""
         self.counts["torque_frames"] += 1
         cause, _, out = self.driver.frame(data)
+        if cause is Cause.NONE and data in forged:
+            self.counts["forged_accepted"] += 1
         if out is not None:
             self.plant.command(t_arrival, out * self.codec.u_scale)
             if out and data in forged:
                 self.counts["forged_applied"] += 1
-        del cause
 
     def run(self, on_progress: Callable[[int], None] | None = None) -> RunResult:
         self.out.mkdir(parents=True, exist_ok=True)
@@ -387,7 +397,7 @@ class Runner:
             can_id, data, ts, own = got
             log.add(ts, can_id, data, not own)
             if can_id == self.codec.status_id and not own:
-                self._status_rx(ts, data)
+                self._status_rx(ts, data, NO_FORGERIES)
             if can_id == self.codec.torque.frame_id and not own:
                 return
         self.firmware.check_alive()
@@ -401,7 +411,7 @@ class Runner:
                 can_id, data, ts, own = got
                 log.add(ts, can_id, data, not own)
                 if can_id == self.codec.status_id and not own:
-                    self._status_rx(ts, data)
+                    self._status_rx(ts, data, NO_FORGERIES)
         except RunError:
             pass
 
@@ -490,7 +500,6 @@ class Runner:
         counts = self.counts
         fw = self.firmware
         offset = cfg.apply_offset
-        no_forgeries: set[bytes] = set()
         timeline = self.timeline
         bus.set_recv_timeout(cfg.timeout_s)
         n = cfg.samples
@@ -525,12 +534,13 @@ class Runner:
                 if fid == state_id and math.isnan(t_state):
                     t_state = time.time()  # before the send: the answer may come within it
                 self._send(bus, fid, d)
-            forged = no_forgeries
+            forged: Forged = NO_FORGERIES
             if inj is not None and node is not None:
-                forged = set()
+                mine: set[bytes] = set()  # this sample's payloads at the receivers' IDs
                 for fid, d in inj.forgeries(k):
-                    if self._send(node, fid, d, log=fid not in listened) and fid == torque_id:
-                        forged.add(d)
+                    if self._send(node, fid, d, log=fid not in listened) and fid in (torque_id, status_id):
+                        mine.add(d)
+                forged = mine
                 for d in inj.due(k, "torque"):
                     self._torque_rx(d, t_arr, forged)
             tick = c.pack_tick(self._tick_counter, k % c.sample_modulus)
@@ -581,7 +591,7 @@ class Runner:
                         self._torque_rx(d, t_arr, forged)
                 elif can_id == status_id:
                     for d in inj.frame(k, "status", data) if inj else (data,):
-                        self._status_rx(ts, d)
+                        self._status_rx(ts, d, forged)
             u_cmd = math.nan
             lat_us = math.nan
             if answer is not None:
@@ -640,7 +650,6 @@ class Runner:
         u_first_zero_after_stop = math.nan
         miss_bound_ns = PERIOD_NS  # a wake after the next release: that cycle is lost
         fw = self.firmware
-        no_forgeries: set[bytes] = set()
         for k in range(n + 1):
             deadline = t0_ns + k * PERIOD_NS
             sleep_until_ns(deadline)
@@ -659,7 +668,7 @@ class Runner:
                 log.add(ts, can_id, data, True)
                 if can_id == torque_id:
                     tau_arr = (ts - t0_real) / (PERIOD_NS * 1e-9) * SAMPLE_TIME
-                    self._torque_rx(data, tau_arr, no_forgeries)
+                    self._torque_rx(data, tau_arr, NO_FORGERIES)
                     tf = c.unpack_torque(data)
                     if tf.crc_ok:
                         u_cmd_sample = tf.torque_raw * c.u_scale
@@ -671,7 +680,7 @@ class Runner:
                         if k >= stop_k and tf.torque_raw == 0 and math.isnan(u_first_zero_after_stop):
                             u_first_zero_after_stop = tau_arr - stop_k * SAMPLE_TIME
                 elif can_id == status_id:
-                    self._status_rx(ts, data)
+                    self._status_rx(ts, data, NO_FORGERIES)
             else:
                 self.counts["rx_dropped"] += 1  # the budget ran out: a flood
             if k > 0:
