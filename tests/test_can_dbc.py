@@ -219,12 +219,16 @@ def test_residual_acceptance_stated_in_the_dbc_is_the_ranges() -> None:
         return p
 
     text = DBC_PATH.read_text()
-    # x the sequence check (2^-12) for the frames with a sequence signal; the torque frame's answer
-    # window of 2 of 4096 (sil/bus/supervisor.py, DriverConfig.answer_window)
+    # x the sequence check (2^-12) for the frames with a sequence signal; the torque frame's rule 7
+    # and answer (sil/bus/supervisor.py, residual_acceptance: one fresh answer due, a window of 2)
+    from sil.bus.supervisor import DriverConfig, residual_acceptance
+    from sil.contract.hot import HotCodec
+
+    tq = residual_acceptance(HotCodec(), DriverConfig().answer_window)
     for frame, stated, extra, one_in in (
         ("GearPlantState", 0.9095, 2**-12, "18,400,000"),
         ("GearCommand", 0.715, 2**-12, "23,500,000"),
-        ("GearTorqueCmd", 0.572, 2 / 4096, "14,700,000"),
+        ("GearTorqueCmd", 0.572, tq["rules"] * tq["answer"], "117,000,000"),
     ):
         p = in_range(frame)
         assert abs(p - stated) < 5e-4, (frame, p)

@@ -53,9 +53,14 @@ def test_a_rejection_restarts_the_resume_count_and_moves_a_jumped_reference() ->
     assert ch.e2e(frames[7]) is Cause.JUMP  # frames lost: the reference moves to 7
     assert ch.e2e(frames[8]) is Cause.NONE  # so the next in-order frame passes
     bad = bytes([frames[9][0] ^ 0x80]) + frames[9][1:]
+    ch.accept()
+    run = ch.good_run
+    assert run == 1
     assert ch.e2e(bad) is Cause.CRC
     assert ch.e2e(frames[9][:7]) is Cause.LENGTH
+    assert ch.good_run == run  # not the sender's frames: the resume count goes on
     assert ch.reject(Cause.RANGE) is Cause.RANGE
+    assert ch.good_run == 0  # a frame of the stream refused: the count restarts
     assert {c: n for c, n in ch.counts.items() if n} == {
         Cause.REPEAT: 1,
         Cause.JUMP: 1,
@@ -65,4 +70,4 @@ def test_a_rejection_restarts_the_resume_count_and_moves_a_jumped_reference() ->
     }
     assert ch.last_reject is Cause.RANGE
     s = ch.summary()
-    assert s["jump"] == 1 and s["accepted"] == 4 and s["state"] == "RECOVERING"
+    assert s["jump"] == 1 and s["accepted"] == 5 and s["state"] == "RECOVERING"

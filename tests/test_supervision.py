@@ -80,7 +80,9 @@ def test_answers_must_name_a_sent_state_frame() -> None:
     sup.sent_state(20)
     cause, _, out = sup.frame(fw.torque(3))  # names a sample long gone: a replay or a forgery
     assert (cause, out) == (Cause.ANSWER, None)
-    cause, _, out = sup.frame(fw.torque(13))  # 8 back: still inside the window
+    cause, _, out = sup.frame(fw.torque(13))  # answered fresh at 13 already: a replay
+    assert (cause, out) == (Cause.ANSWER, None)
+    cause, _, out = sup.frame(fw.torque(13, stale=1))  # 8 back, stale: still inside the window
     assert cause is Cause.NONE and out == 10000
 
 
@@ -104,7 +106,8 @@ def test_range_is_checked_after_the_counter() -> None:
 def test_residual_acceptance_of_random_payloads_agrees_with_its_theory() -> None:
     """2 x 10^5 random payloads at the torque ID, between genuine frames: the measured pass rate of
     each stage (CRC, counter, range, answer) within 4 sigma of the theory; none applied."""
-    theory = residual_acceptance(HOT, DriverConfig().answer_window)
+    # every genuine frame here is answered before the forgeries that follow it: no fresh answer is due
+    theory = residual_acceptance(HOT, DriverConfig().answer_window, unanswered=0)
     rng = random.Random(1)
     sup, fw = TorqueSupervisor(DriverConfig(), HOT), Firmware()
     n = 200_000
@@ -124,13 +127,43 @@ def test_residual_acceptance_of_random_payloads_agrees_with_its_theory() -> None
                         passed["answer"] += 1
     prev = n
     for stage in ("crc", "counter", "range"):
-        p = theory[stage]
+        p = theory[stage] * (theory["rules"] if stage == "range" else 1.0)  # RANGE counts both
         sigma = math.sqrt(prev * p * (1 - p))
         print(f"{stage}: {passed[stage]} of {prev} (theory {prev * p:.1f})")
         assert abs(passed[stage] - prev * p) <= 4 * sigma + 1, (stage, passed[stage], prev * p)
         prev = passed[stage]
     assert passed["answer"] == 0  # expected n * theory['all'] = 0.002
-    assert theory["frames_per_acceptance"] > 1e7
+    assert theory["frames_per_acceptance"] > 1e8
+    assert residual_acceptance(HOT, DriverConfig().answer_window)["frames_per_acceptance"] > 1e8
+
+
+def test_torque_frames_whose_signals_disagree_are_refused() -> None:
+    """Rule 7 of the DBC: what the firmware's frames always satisfy; a frame that breaks it is a
+    RANGE rejection, and a fresh answer to a sample answered fresh before is an ANSWER one."""
+    sup, fw = TorqueSupervisor(DriverConfig(), HOT), Firmware()
+    for k in range(8):  # resume
+        sup.sent_state(k)
+        assert sup.frame(fw.torque(k))[0] is Cause.NONE
+    sup.sent_state(8)
+
+    def frame(**sig: float) -> bytes:
+        values = {"Torque": 0.01, "ActiveController": 1, "Saturated": 0, "Fault": 0, "StaleInput": 0,
+                  "CommandStale": 0, "AnsweredSample": 8, **sig}  # fmt: skip
+        return fw.tx.frame("GearTorqueCmd", values)[1]  # the next alive counter, a valid CRC
+
+    for bad in (
+        {"ActiveController": 0},  # OFF with a torque
+        {"CommandStale": 1},  # a controller without an OK command channel
+        {"StaleInput": 1, "Saturated": 1},  # a held torque with the flags of a step
+        {"StaleInput": 1, "Fault": 1},
+    ):
+        assert sup.frame(frame(**bad))[0] is Cause.RANGE, bad
+    assert sup.frame(frame(AnsweredSample=7))[0] is Cause.ANSWER  # 7 was answered fresh already
+    assert sup.frame(frame(StaleInput=1, AnsweredSample=7))[0] is Cause.NONE  # a stale repeat may
+    off = frame(ActiveController=0, Torque=0, CommandStale=1, StaleInput=1, AnsweredSample=7)
+    assert sup.frame(off)[0] is Cause.NONE
+    assert sup.frame(frame())[0] is Cause.NONE  # 8: not answered fresh yet
+    assert sup.channel.counts[Cause.RANGE] == 4 and sup.channel.counts[Cause.ANSWER] == 1
 
 
 def test_injector_frame_faults_are_deterministic() -> None:

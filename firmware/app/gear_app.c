@@ -28,12 +28,21 @@ static void sup_init(gear_sup_t *s, const gear_sup_cfg_t *cfg)
     gear_e2e_rx_reset(&s->rx);
 }
 
-static int sup_reject(gear_sup_t *s, gear_rej_cause_t cause)
+/* A frame that fails LENGTH or CRC is not attributable to the channel's sender (noise, or another
+ * node): counted only. */
+static int sup_count(gear_sup_t *s, gear_rej_cause_t cause)
 {
     s->count[cause] = inc_sat32(s->count[cause]);
     s->last_reject = cause;
-    s->good_run = 0u;
     return -(int)cause;
+}
+
+/* A frame of the stream refused (REPEAT, JUMP, RANGE) or a timeout: counted, and the resume count
+ * starts again. */
+static int sup_reject(gear_sup_t *s, gear_rej_cause_t cause)
+{
+    s->good_run = 0u;
+    return sup_count(s, cause);
 }
 
 /* The codec's result, then the alive counter (its nibble is valid once length and CRC passed):
@@ -42,10 +51,10 @@ static int sup_reject(gear_sup_t *s, gear_rej_cause_t cause)
 static int sup_frame(gear_sup_t *s, int codec_rc, const uint8_t *data, int32_t seq)
 {
     if (codec_rc == -GEAR_CAN_ELENGTH) {
-        return sup_reject(s, GEAR_REJ_LENGTH);
+        return sup_count(s, GEAR_REJ_LENGTH);
     }
     if (codec_rc == -GEAR_CAN_ECRC) {
-        return sup_reject(s, GEAR_REJ_CRC);
+        return sup_count(s, GEAR_REJ_CRC);
     }
     const uint8_t counter = gear_e2e_counter(data);
     switch ((seq >= 0) ? gear_e2e_rx_check_seq(&s->rx, counter, (uint16_t)seq) : gear_e2e_rx_check(&s->rx, counter)) {

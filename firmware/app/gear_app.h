@@ -19,7 +19,9 @@
  *     cfg.timeout_ticks stale ticks in a row the channel is LOST (counted as TIMEOUT) and the
  *     torque is the safe value 0; a LOST channel forgets its counter reference;
  *   - the channel is OK again after cfg.resume_frames accepted frames in a row (RECOVERING while
- *     counting; a rejection restarts the count). The channels start LOST.
+ *     counting; a REPEAT, JUMP or RANGE rejection or a timeout restarts the count, a LENGTH or CRC
+ *     failure does not: such a frame is not attributable to the sender, so a flood of garbage at
+ *     the ID cannot hold a channel LOST). The channels start LOST.
  * The torque is computed only while both channels are OK, the command enables a controller and a
  * fresh state frame arrived; on a stale tick within the timeout the last torque is held (and
  * flagged StaleInput); in every other case it is 0 and the controller is OFF. Entering a

@@ -414,8 +414,9 @@ CONTROLS: tuple[Control, ...] = (
     Control(
         "no ANSWER check",
         "torque replayed",
-        "the actuator side accepts a torque frame that answers any of the last 2048 state frames",
-        {"driver": DriverConfig(answer_window=2048)},
+        "the actuator side accepts a torque frame that answers any of the last 2048 state frames, "
+        "also one answered before",
+        {"driver": DriverConfig(answer_window=2048, fresh_once=False)},
         "counted",
     ),
     Control(

@@ -157,6 +157,7 @@ class Runner:
             "late_answers": 0,
             "forged_applied": 0,
             "forged_accepted": 0,
+            "forged_accepted_at_reset": 0,
             "forged_status_accepted": 0,
             "status_frames": 0,
             "status_rejected": 0,
@@ -251,9 +252,11 @@ class Runner:
     def _torque_rx(self, data: bytes, t_arrival: float, forged: Forged) -> None:
         """A torque frame through the actuator driver's supervision; applied if the driver says so."""
         self.counts["torque_frames"] += 1
+        at_reset = self.driver.channel.monitor.last is None  # a LOST channel: any counter passes
         cause, _, out = self.driver.frame(data)
         if cause is Cause.NONE and data in forged:
             self.counts["forged_accepted"] += 1
+            self.counts["forged_accepted_at_reset"] += int(at_reset)
         if out is not None:
             self.plant.command(t_arrival, out * self.codec.u_scale)
             if out and data in forged:

@@ -2,9 +2,10 @@
 
 A real actuator driver does not apply whatever arrives at its command ID. :class:`TorqueSupervisor`
 is the driver of the plant simulator: every GearTorqueCmd frame goes through the contract's E2E
-receiver (sil.contract.e2e.Channel: LENGTH, CRC, REPEAT, JUMP, then RANGE of every signal and
-ANSWER: the frame's AnsweredSample must name one of the last ``answer_window`` state frames this
-side actually sent), each rejection counted by cause; the timeout and the resume count are the
+receiver (sil.contract.e2e.Channel: LENGTH, CRC, REPEAT, JUMP, then RANGE of every signal and of
+the signals against each other, and ANSWER: the frame's AnsweredSample must name one of the last
+``answer_window`` state frames this side actually sent, and a fresh answer one not answered fresh
+before), each rejection counted by cause; the timeout and the resume count are the
 DBC's (E2E_TimeoutMs and E2E_ResumeFrames of GearTorqueCmd, in plant steps of 10 ms).
 
 What reaches the actuator (the safe reaction, ``reaction``):
@@ -16,6 +17,14 @@ What reaches the actuator (the safe reaction, ``reaction``):
 - LOST (timeout_steps stale steps in a row): torque 0, until resume_frames good frames in a row.
 A rejected frame never reaches the actuator. Counts only increase; ``summary()`` is what
 metrics.json records.
+
+The signals against each other (the DBC's rule 7; what the firmware's frames always satisfy,
+firmware/app/gear_app.c's tick): ActiveController OFF means Torque 0; CommandStale 1 means
+ActiveController OFF (the firmware runs a controller only with an OK command channel); StaleInput 1
+means Saturated 0 and Fault 0 (a held torque carries no flags of a step). A fresh answer
+(StaleInput 0) follows a newly accepted state frame, so it never names a sample answered fresh
+before; a stale one repeats the last AnsweredSample. Each rule cuts what a random payload can pass
+(``residual_acceptance``).
 """
 
 from __future__ import annotations
@@ -46,6 +55,8 @@ class DriverConfig:
     )
     resume_frames: int = field(default_factory=lambda: dbc.message_attribute(dbc.TORQUE, "E2E_ResumeFrames"))
     answer_window: int = 2
+    #: a fresh answer must name a state frame not answered fresh before (off only in a control)
+    fresh_once: bool = True
 
     def __post_init__(self) -> None:
         check_choice("reaction", self.reaction, REACTIONS)
@@ -62,6 +73,7 @@ class TorqueSupervisor:
         self.codec = codec
         self.channel = Channel(codec.torque.data_id, cfg.timeout_steps, cfg.resume_frames)
         self.sent: deque[int] = deque(maxlen=cfg.answer_window)
+        self.answered_fresh: deque[int] = deque(maxlen=cfg.answer_window)
         tq = codec.torque.signals
         self._ranges = [
             (s.start, s.mask, s.signed, s.length, s.raw_min, s.raw_max)
@@ -90,6 +102,16 @@ class TorqueSupervisor:
                 return False
         return True
 
+    @staticmethod
+    def _consistent(tf: TorqueFrame) -> bool:
+        """The signals agree with each other (module docstring)."""
+        off = tf.mode == 0
+        if off and tf.torque_raw != 0:
+            return False
+        if tf.command_stale and not off:
+            return False
+        return not (tf.stale_input and (tf.saturated or tf.fault))
+
     def frame(self, data: bytes) -> tuple[Cause, TorqueFrame | None, int | None]:
         """One received torque frame: (cause, the unpacked frame when it passed E2E, the torque in
         counts to give the actuator now, or None to leave it)."""
@@ -99,11 +121,15 @@ class TorqueSupervisor:
         if cause is not Cause.NONE:
             return cause, None, None
         tf = self.codec.unpack_torque(data)
-        if not self._in_range(data):
+        if not (self._in_range(data) and self._consistent(tf)):
             return ch.reject(Cause.RANGE), tf, None
-        if tf.answered not in self.sent:
+        fresh = not tf.stale_input
+        repeated = fresh and self.cfg.fresh_once and tf.answered in self.answered_fresh
+        if tf.answered not in self.sent or repeated:
             return ch.reject(Cause.ANSWER), tf, None
         ch.accept()
+        if fresh:
+            self.answered_fresh.append(tf.answered)
         self.last_good_raw = tf.torque_raw
         out = tf.torque_raw if ch.state is Supervision.OK else 0
         self.applied += 1 if ch.state is Supervision.OK else 0
@@ -144,23 +170,37 @@ class TorqueSupervisor:
         return s
 
 
-def residual_acceptance(codec: HotCodec, answer_window: int) -> dict[str, float]:
+def residual_acceptance(codec: HotCodec, answer_window: int, unanswered: int = 1) -> dict[str, float]:
     """The probability that a random 8-byte payload at the torque ID passes each stage of the
     supervision, and all of them: CRC 2^-8, counter 2^-4 (reference + 1), every signal in its
-    declared range, AnsweredSample one of ``answer_window`` of 4096."""
+    declared range, the signals' agreement (module docstring; counted as RANGE too), and the answer:
+    a stale answer (StaleInput 1) one of ``answer_window`` of 4096, a fresh one one of the
+    ``unanswered`` state frames sent and not yet answered fresh (1 when a forgery comes between our
+    state frame and the firmware's answer, as in lock-step). Every stage given the ones before."""
+    tq = codec.torque.signals
     p_range = 1.0
-    for s in codec.torque.signals.values():
+    for s in tq.values():
         if s.name in (dbc.CRC_SIGNAL, dbc.COUNTER_SIGNAL):
             continue
         p_range *= (s.raw_max - s.raw_min + 1) / float(1 << s.length)
-    p_answer = answer_window / float(codec.sample_modulus)
+    mode, torque = tq["ActiveController"], tq["Torque"]
+    n_modes = mode.raw_max - mode.raw_min + 1
+    p_zero = 1.0 / (torque.raw_max - torque.raw_min + 1)
+    # OFF with Torque 0 (CommandStale either), or a controller with CommandStale 0
+    p_fresh = p_zero / n_modes + (n_modes - 1) / n_modes * 0.5
+    p_stale = p_fresh * 0.25  # and Saturated 0, Fault 0
+    p_rules = 0.5 * (p_fresh + p_stale)  # StaleInput 0 or 1
+    m = float(codec.sample_modulus)
+    p_answer = 0.5 * (p_fresh * unanswered / m + p_stale * answer_window / m) / p_rules
     p_crc, p_counter = 2.0**-8, 2.0**-4
+    p_all = p_crc * p_counter * p_range * p_rules * p_answer
     return {
         "crc": p_crc,
         "counter": p_counter,
         "range": p_range,
+        "rules": p_rules,
         "answer": p_answer,
-        "all": p_crc * p_counter * p_range * p_answer,
-        "frames_per_acceptance": 1.0 / (p_crc * p_counter * p_range * p_answer),
-        "log10_all": math.log10(p_crc * p_counter * p_range * p_answer),
+        "all": p_all,
+        "frames_per_acceptance": 1.0 / p_all,
+        "log10_all": math.log10(p_all),
     }

@@ -139,9 +139,13 @@ class Channel:
             raise ValueError(f"timeout_steps and resume_frames must be in [1, 10000], got {self}")
 
     def reject(self, cause: Cause) -> Cause:
+        """A rejected frame, counted by cause; a frame of the stream refused (REPEAT, JUMP, RANGE,
+        ANSWER) or a TIMEOUT restarts the resume count, a LENGTH or CRC failure does not (the frame
+        is not attributable to the sender: noise, or another node)."""
         self.counts[cause] += 1
         self.last_reject = cause
-        self.good_run = 0
+        if cause not in (Cause.LENGTH, Cause.CRC):
+            self.good_run = 0
         return cause
 
     def e2e(self, data: bytes) -> Cause:

@@ -129,10 +129,10 @@ def forged_payloads(frame: str, samples: int, per_sample: int) -> set[bytes]:
 
 
 def replay(d: Path, frame: str, forged: set[bytes]) -> dict[str, Any]:
-    """The firmware's receiver of ``frame`` replayed over the candump log: per frame its cause, the
-    channel state after it; steps at every tick (every tick is ours in these runs)."""
-    import io
-
+    """The firmware's receiver of ``frame`` replayed over the frames the runner sent (frames.log:
+    its own and its injector node's, in the order sent, which is the order the firmware receives
+    them on vcan; candump, beside it, drops frames under this flood in the guest): per frame its
+    cause and the channel state after it; a step at every tick (every tick is ours in these runs)."""
     import can
 
     from sil.contract import dbc
@@ -149,23 +149,21 @@ def replay(d: Path, frame: str, forged: set[bytes]) -> dict[str, Any]:
         resume_frames=int(dbc.message_attribute(msg.name, "E2E_ResumeFrames")),
         sequence=rx.codec.sequence(fid),
     )
-    iface = json.loads((d / "run.json").read_text())["config"]["iface"]
-    lines = (d / "candump.log").read_text().splitlines(keepends=True)
-    ours = "".join(x for x in lines if x.startswith("(") and x.split()[1] == iface)
     res: dict[str, Any] = {
         "forged_seen": 0,
         "forged_by_cause": {},
         "forged_accepted": 0,
         "forged_accepted_ok": 0,
-        "forged_accepted_lost": 0,
-        "forged_while_lost_crc_pass": 0,
+        "forged_accepted_not_ok": 0,
+        "forged_crc_pass_at_reset": 0,
+        "forged_accepted_at_reset": 0,
         "real_seen": 0,
         "real_rejected_by_cause": {},
         "lost_events": 0,
     }
-    for m in can.io.CanutilsLogReader(io.StringIO(ours)):
-        if m.is_error_frame:
-            continue
+    for m in can.io.CanutilsLogReader(str(d / "frames.log")):
+        if m.is_error_frame or m.is_rx:
+            continue  # the frames the runner's two nodes sent, in the order they were sent
         if m.arbitration_id == tick_id:
             before = ch.state
             ch.step()
@@ -175,7 +173,7 @@ def replay(d: Path, frame: str, forged: set[bytes]) -> dict[str, Any]:
             continue
         data = bytes(m.data)
         is_forged = data in forged
-        was_lost = ch.state is Supervision.LOST
+        at_reset = ch.monitor.last is None  # a LOST channel forgot its references: any counter passes
         n_acc = ch.accepted
         try:
             rx.accept(fid, data)
@@ -186,11 +184,12 @@ def replay(d: Path, frame: str, forged: set[bytes]) -> dict[str, Any]:
         if is_forged:
             res["forged_seen"] += 1
             res["forged_by_cause"][cause] = res["forged_by_cause"].get(cause, 0) + 1
-            if was_lost and cause != "crc":
-                res["forged_while_lost_crc_pass"] += 1
+            if at_reset and cause != "crc":
+                res["forged_crc_pass_at_reset"] += 1
+                res["forged_accepted_at_reset"] += int(accepted)
             if accepted:
                 res["forged_accepted"] += 1
-                key = "forged_accepted_ok" if ch.state is Supervision.OK else "forged_accepted_lost"
+                key = "forged_accepted_ok" if ch.state is Supervision.OK else "forged_accepted_not_ok"
                 res[key] += 1
         else:
             res["real_seen"] += 1
@@ -234,15 +233,21 @@ def analyse(d: Path, frame: str, n: int, samples: int, per_sample: int) -> dict[
         r.update(replay=rep, firmware_counts=fw_counts, replay_agrees=agree)
         crc_rejects = fw_counts["crc"]
         accepted, applied = rep["forged_accepted"], rep["forged_accepted_ok"]
+        r["accepted_at_reset"] = rep["forged_accepted_at_reset"]
         r["forged_seen"] = rep["forged_seen"]
         r["real_frames_rejected"] = sum(rep["real_rejected_by_cause"].values())
         r["lost_events"] = rep["lost_events"]
-        lost_n = rep["forged_while_lost_crc_pass"]
-        r["accepted_while_lost_vs_crc_passes_then"] = [rep["forged_accepted_lost"], lost_n, th["range"]]
+        n_reset = rep["forged_crc_pass_at_reset"]
+        r["at_reset"] = {
+            "crc_passes": n_reset,
+            "accepted": rep["forged_accepted_at_reset"],
+            "expected": n_reset * th["range"],
+        }
     elif frame == "torque":
         drv = run.get("driver", {})
         crc_rejects = int(drv.get("crc", 0))
         accepted, applied = int(rc.get("forged_accepted", 0)), int(rc.get("forged_applied", 0))
+        r["accepted_at_reset"] = int(rc.get("forged_accepted_at_reset", 0))
         r["driver"] = drv
         r["foreign_answers"] = int(rc.get("foreign_answers", 0))
     elif frame == "status":
@@ -308,25 +313,27 @@ def outer(args: argparse.Namespace) -> int:
     }
     (out / "bench_forgery.json").write_text(json.dumps(doc, indent=1) + "\n")
     print(f"bench_forgery: {n:,} random payloads per ID, {args.per_sample} per sample, lock-step")
-    print(f"  {'ID':8s} {'on bus':>9s} {'CRC pass':>9s} {'expected (4 sd)':>17s} {'accepted':>8s} "
-          f"{'expected':>9s} {'applied':>7s} {'run':>5s}")  # fmt: skip
+    print(f"  {'ID':8s} {'sent':>9s} {'CRC pass':>9s} {'expected (4 sd)':>17s} {'accepted':>8s} "
+          f"{'expected':>8s} {'at reset':>8s} {'applied':>7s} {'run':>5s}")  # fmt: skip
+    print("  (accepted: at synchronised references; at reset: the first frames after a LOST, any counter)")
     ok = True
     for r in results:
         band = r.get("crc_passes_expected_band")
         crc = "-" if band is None else f"{r['crc_passes']:,}"
         exp = "-" if band is None else f"{band[0]:,.0f} ({band[1]:,.0f}-{band[2]:,.0f})"
-        seen = r.get("forged_seen")
-        print(f"  {r['frame']:8s} {seen if isinstance(seen, int) else '-':>9} {crc:>9s} {exp:>17s} "
-              f"{r['accepted']:>8d} {r['accepted_expected']:>9.3f} {r['applied']:>7d} "
+        reset = r.get("accepted_at_reset", 0)
+        print(f"  {r['frame']:8s} {r.get('forged_seen', n):>9,} {crc:>9s} {exp:>17s} "
+              f"{r['accepted'] - reset:>8d} {r['accepted_expected']:>8.3f} {reset:>8d} {r['applied']:>7d} "
               f"{'ok' if r['run_error'] is None else 'ERROR':>5s}")  # fmt: skip
         if "replay" in r:
             rep = r["replay"]
             print(f"           replay agrees with the firmware's counts: {r['replay_agrees']}; "
-                  f"forged by cause "
-                  f"{rep['forged_by_cause']}; real frames rejected {r['real_frames_rejected']} "
-                  f"{rep['real_rejected_by_cause']}; LOST {r['lost_events']} times, accepted while LOST "
-                  f"{rep['forged_accepted_lost']} of {rep['forged_while_lost_crc_pass']} CRC passes then "
-                  f"(theory P(range) {r['theory']['range']:.3f})")  # fmt: skip
+                  f"forged by cause {rep['forged_by_cause']}; "
+                  f"real frames rejected {r['real_frames_rejected']} {rep['real_rejected_by_cause']}; "
+                  f"LOST {r['lost_events']} times; with the references reset "
+                  f"{r['at_reset']['accepted']} of {r['at_reset']['crc_passes']} CRC passes accepted "
+                  f"(expected {r['at_reset']['expected']:.1f}), {rep['forged_accepted_not_ok']} accepted "
+                  f"while not OK, {rep['forged_accepted_ok']} while OK")  # fmt: skip
             ok &= bool(r["replay_agrees"])
         if r["frame"] == "tick":
             print(

@@ -207,12 +207,25 @@ static void test_control_runs_and_stale_goes_safe(void)
         (void)tick(r);
         CHECK_EQ_INT(r->torque.torque, 0);
     }
-    /* a rejected frame restarts the count */
+    /* a frame of the stream refused restarts the count: a repeat of the last one (valid CRC) */
     uint8_t bad[8];
-    state_frame(r->state_counter, 0, 0, 0u, bad);
-    bad[5] ^= 0x01u;
-    CHECK_EQ_INT(gear_app_on_frame(&r->app, GEAR_CAN_ID_PLANT_STATE, bad, 8u, r->now_us), -GEAR_REJ_CRC);
-    for (int i = 0; i < 4; ++i) {
+    state_frame((uint8_t)((r->state_counter + 15u) & 0x0Fu), 20000, -5000, (uint16_t)((r->sample + 4095u) & 0x0FFFu),
+                bad);
+    CHECK_EQ_INT(gear_app_on_frame(&r->app, GEAR_CAN_ID_PLANT_STATE, bad, 8u, r->now_us), -GEAR_REJ_REPEAT);
+    CHECK_EQ_INT(r->app.state_sup.good_run, 0);
+    /* a frame that fails the CRC or the length is not the sender's: it does not (a flood of garbage
+     * at the ID cannot hold the channel LOST) */
+    for (int i = 0; i < 3; ++i) {
+        CHECK_EQ_INT(send_state(r, 20000, -5000), 0);
+        state_frame(r->state_counter, 0, 0, r->sample, bad);
+        bad[5] ^= 0x01u;
+        CHECK_EQ_INT(gear_app_on_frame(&r->app, GEAR_CAN_ID_PLANT_STATE, bad, 8u, r->now_us), -GEAR_REJ_CRC);
+        CHECK_EQ_INT(gear_app_on_frame(&r->app, GEAR_CAN_ID_PLANT_STATE, bad, 7u, r->now_us), -GEAR_REJ_LENGTH);
+        (void)tick(r);
+        CHECK_EQ_INT(r->torque.torque, 0);
+        CHECK_EQ_INT(r->app.state_sup.good_run, i + 1);
+    }
+    for (int i = 3; i < 4; ++i) {
         CHECK_EQ_INT(send_state(r, 20000, -5000), 0);
         (void)tick(r);
         CHECK_EQ_INT(r->torque.torque, 0);
