@@ -32,3 +32,28 @@ def test_ruff_format() -> None:
 def test_mypy_strict_on_sil() -> None:
     r = _run("mypy", "--strict", "sil")
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+#: cppcheck's checks on every firmware source (the generated codec is cantools' and left out).
+CPPCHECK_DIRS = ("firmware/core", "firmware/can", "firmware/app", "firmware/port", "firmware/testing")
+
+
+@pytest.mark.slow
+def test_cppcheck_on_firmware_warnings_as_errors() -> None:
+    """cppcheck (warning, style, performance, portability) on firmware/, every finding an error but
+    the reviewed false positives of firmware/cppcheck-suppressions.txt (each with its reason)."""
+    import shutil
+
+    exe = shutil.which("cppcheck")
+    if exe is None:
+        pytest.fail("cppcheck is not installed (Debian package cppcheck; ./gear installs .ci/apt-packages)")
+    includes = [f"-I{d}" for d in ("firmware/core", "firmware/can", "firmware/can/generated", "firmware/app",
+                                   "firmware/testing", "firmware/port/linux", "firmware/port/cortexm")]  # fmt: skip
+    r = subprocess.run(
+        [exe, "--enable=warning,style,performance,portability", "--std=c11", "--error-exitcode=1",
+         "--inline-suppr", "--quiet", "-j2", "--suppress=missingIncludeSystem",
+         "--suppressions-list=firmware/cppcheck-suppressions.txt", "-ifirmware/can/generated",
+         *includes, *CPPCHECK_DIRS],
+        cwd=ROOT, capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-6000:]

@@ -304,7 +304,15 @@ SCENARIOS: tuple[Scenario, ...] = (
         "torque forged, random",
         f"{FORGED} random payloads at 0x010",
         (_f("forge_random", "torque", samples=200, per_sample=4),),
-        {"actuator": {"crc": (FORGED - 20, FORGED), "jump": (0, 40), "repeat": (0, 20), "answer": (0, 20)}},
+        {
+            "actuator": {
+                "crc": (FORGED - 20, FORGED),
+                "jump": (0, 40),
+                "repeat": (0, 20),
+                "range": (0, 20),
+                "answer": (0, 20),
+            }
+        },
     ),
     Scenario(
         "torque forged, repeated counter",
@@ -470,8 +478,11 @@ class Candump:
             # -r: a deep receive queue (lock-step runs as fast as the bus goes); -d: kernel drops
             # reported (DROPCOUNT lines in its output), so an incomplete reference is seen; "any":
             # a socket bound to the interface itself ends with ENETDOWN when the interface goes down
+            # stdbuf -oL: a line a frame, so the file shows what candump has read (stop() waits on it)
             self.proc = subprocess.Popen(
-                [exe, "-L", "-d", "-r", str(CANDUMP_RCVBUF), "any"], stdout=out, stderr=err
+                [_which("stdbuf"), "-oL", exe, "-L", "-d", "-r", str(CANDUMP_RCVBUF), "any"],
+                stdout=out,
+                stderr=err,
             )
         deadline = time.monotonic() + 5.0
         while _rcv_lists() <= before:  # its receiver is registered: it sees every frame from now
@@ -480,15 +491,19 @@ class Candump:
                 raise RunError(f"candump did not start on {iface}: {self.err.read_text().strip()}")
             time.sleep(0.01)
 
-    def stop(self) -> dict[str, Any]:
-        """Once its output stops growing (the bus is quiet after a run, so candump has read its
-        queue: SIGINT would drop what is still queued), SIGINT, and its figures."""
+    def stop(self, expected: int | None = None) -> dict[str, Any]:
+        """Once candump has written ``expected`` frames (the frames the run logged; SIGINT would
+        drop what is still queued in its socket), or, without a figure or after 60 s, once its
+        output has not grown for 2 s (the bus is quiet after a run; the guest stalls for up to a
+        few hundred ms under load), SIGINT, and its figures."""
         size, still, deadline = -1, time.monotonic(), time.monotonic() + 60.0
         while self.proc.poll() is None and time.monotonic() < deadline:
             now = self.path.stat().st_size
+            if expected is not None and now != size and _lines(self.path) >= expected:
+                break
             if now != size:
                 size, still = now, time.monotonic()
-            elif time.monotonic() - still > 0.3:
+            elif expected is None and time.monotonic() - still > 2.0:
                 break
             time.sleep(0.05)
         if self.proc.poll() is None:
@@ -501,6 +516,11 @@ class Candump:
         err = self.err.read_text(errors="replace")
         dropped = re.findall(r"dropped (\d+) CAN frame", self.path.read_text(errors="replace"))
         return {"status": self.proc.returncode, "drops": sum(map(int, dropped)), "stderr": err[-400:]}
+
+
+def _lines(path: Path) -> int:
+    with path.open("rb") as f:
+        return sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b""))
 
 
 def _which(tool: str) -> str:
@@ -570,7 +590,8 @@ def run_scenario(
     except RunError as exc:
         error = str(exc)
     finally:
-        cd = dump.stop()
+        log = out / "frames.log"
+        cd = dump.stop(_lines(log) if log.exists() else None)
     (out / "scenario.json").write_text(
         json.dumps({"name": sc.name, "error": error, "exit_status": 0 if error is None else 1, "candump": cd})
     )
