@@ -1,4 +1,5 @@
-"""The DBC is the contract: it loads strictly and quietly, and holds the fixed decisions of INTERFACES.md."""
+"""The DBC is the contract: it loads strictly and quietly, and holds the fixed decisions (IDs, data IDs,
+resolutions, ranges, supervision rules) that the C and Python codecs follow."""
 
 from __future__ import annotations
 
@@ -103,6 +104,22 @@ def test_data_ids_match_the_c_codec() -> None:
     assert {by_name[k]: v for k, v in c_ids.items()} == {n: codec.data_id(n) for n in by_name.values()}
 
 
+def test_torque_range_in_counts_is_the_dbcs_everywhere_it_is_written() -> None:
+    """GEAR_CAN_TORQUE_RAW_MAX (gear_can.h) and its mirrors in the batch kernel and the self-test's
+    host vectors are the DBC's Torque range over its scale."""
+    sig = FrameCodec().db.get_message_by_name("GearTorqueCmd").get_signal_by_name("Torque")
+    want = round(sig.maximum / sig.scale)
+    assert round(-sig.minimum / sig.scale) == want
+    header = (ROOT / "firmware/can/gear_can.h").read_text()
+    found = re.search(r"#define GEAR_CAN_TORQUE_RAW_MAX (\d+)", header)
+    assert found is not None and int(found.group(1)) == want
+    assert "GEAR_CAN_TORQUE_RAW_MAX" in (ROOT / "firmware/app/gear_app.c").read_text()
+    mirror = re.search(r"#define TORQUE_RAW_MAX (\d+)", (ROOT / "batch/gear_batch.c").read_text())
+    assert mirror is not None and int(mirror.group(1)) == want
+    vectors = (ROOT / "firmware/port/cortexm/tools/gear_vectors_host.c").read_text()
+    assert {int(v) for v in re.findall(r"u_cmd [<>] -?(\d+)", vectors)} <= {want}
+
+
 @pytest.mark.parametrize(
     ("frame", "signal", "lo", "hi"),
     [
@@ -202,12 +219,16 @@ def test_residual_acceptance_stated_in_the_dbc_is_the_ranges() -> None:
         return p
 
     text = DBC_PATH.read_text()
-    # x the sequence check (2^-12) for the frames with a sequence signal; the torque frame's answer
-    # window of 2 of 4096 (sil/bus/supervisor.py, DriverConfig.answer_window)
+    # x the sequence check (2^-12) for the frames with a sequence signal; the torque frame's rule 7
+    # and answer (sil/bus/supervisor.py, residual_acceptance: one fresh answer due, a window of 2)
+    from sil.bus.supervisor import DriverConfig, residual_acceptance
+    from sil.contract.hot import HotCodec
+
+    tq = residual_acceptance(HotCodec(), DriverConfig().answer_window)
     for frame, stated, extra, one_in in (
         ("GearPlantState", 0.9095, 2**-12, "18,400,000"),
         ("GearCommand", 0.715, 2**-12, "23,500,000"),
-        ("GearTorqueCmd", 0.572, 2 / 4096, "14,700,000"),
+        ("GearTorqueCmd", 0.572, tq["rules"] * tq["answer"], "117,000,000"),
     ):
         p = in_range(frame)
         assert abs(p - stated) < 5e-4, (frame, p)
