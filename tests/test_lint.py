@@ -47,8 +47,8 @@ def test_cppcheck_on_firmware_warnings_as_errors() -> None:
     exe = shutil.which("cppcheck")
     if exe is None:
         pytest.fail("cppcheck is not installed (Debian package cppcheck; ./gear installs .ci/apt-packages)")
-    includes = [f"-I{d}" for d in ("firmware/core", "firmware/can", "firmware/can/generated", "firmware/app",
-                                   "firmware/testing", "firmware/port/linux", "firmware/port/cortexm")]  # fmt: skip
+    include_dirs = (*CPPCHECK_DIRS, "firmware/can/generated", "firmware/port/linux", "firmware/port/cortexm")
+    includes = [f"-I{d}" for d in include_dirs]
     r = subprocess.run(
         [exe, "--enable=warning,style,performance,portability", "--std=c11", "--error-exitcode=1",
          "--inline-suppr", "--quiet", "-j2", "--suppress=missingIncludeSystem",
