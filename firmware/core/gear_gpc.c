@@ -20,6 +20,17 @@
 #endif
 
 
+#if defined(__ARM_ARCH_6M__) && defined(__GNUC__) && !defined(__clang__) && !defined(GEAR_LIBGCC_DSUB)
+/* Flash, Cortex-M0 only: ARMv6-M's libgcc implements the double subtraction the init code uses
+ * as a separate 1.8 KB copy of its addition. a - b is exactly a + (-b) in IEEE 754 (the same
+ * rounding; the sign of an exact zero is + in both for round to nearest), and -b flips the sign
+ * bit, so this definition of the run-time ABI's helper (RTABI 4.1.2), linked before libgcc's,
+ * gives the same bits in 40 bytes. -DGEAR_LIBGCC_DSUB keeps libgcc's. */
+extern double __aeabi_dadd(double a, double b);
+double __aeabi_dsub(double a, double b);
+double __aeabi_dsub(double a, double b) { return __aeabi_dadd(a, -b); }
+#endif
+
 static bool gpc_in(double v, double lo, double hi) { return (v >= lo) && (v <= hi); }
 
 static double gpc_abs(double v) { return (v < 0.0) ? -v : v; }
@@ -91,6 +102,26 @@ GPC_INIT_FN static int gpc_refuse(gear_cfg_issue_t *issue, int code, const char 
  * 2^-10, gear_gpc.h) stays 8x below the smallest pivot of any independent working set. */
 #define GPC_QP_LAMBDA_MIN 1e-3
 
+/* One range of a configuration parameter: its gear_ctrl_cfg_t field, bounds and what they protect. */
+typedef struct {
+    const char *param;
+    double lo, hi;
+    const char *why;
+} gpc_range_t;
+
+/* The first value outside its range (NaN is outside every range): 0, or the refusal. A table
+ * and one call site instead of one call site per parameter: init code, but it is flash on the
+ * Cortex-M0 image. */
+GPC_INIT_FN static int gpc_check_ranges(const gpc_range_t *r, const double *v, unsigned n, gear_cfg_issue_t *issue)
+{
+    for (unsigned i = 0U; i < n; i++) {
+        if (!gpc_in(v[i], r[i].lo, r[i].hi)) {
+            return gpc_refuse(issue, -GEAR_EINVAL, r[i].param, v[i], r[i].lo, r[i].hi, r[i].why);
+        }
+    }
+    return 0;
+}
+
 /* Validates cfg; on success *n1 is the effective first costed prediction. */
 GPC_INIT_FN static int gpc_check(const gear_gpc_cfg_t *cfg, unsigned *n1, gear_cfg_issue_t *issue)
 {
@@ -98,14 +129,13 @@ GPC_INIT_FN static int gpc_check(const gear_gpc_cfg_t *cfg, unsigned *n1, gear_c
     if (cfg == NULL) {
         return gpc_refuse(issue, inv, "gpc", 0.0, 0.0, 0.0, "no configuration");
     }
-    if ((cfg->na < 1U) || (cfg->na > GEAR_GPC_NA_MAX)) {
-        return gpc_refuse(issue, inv, "gpc.na", cfg->na, 1.0, GEAR_GPC_NA_MAX, "degree of A (GEAR_GPC_NA_MAX)");
-    }
-    if (cfg->nb > GEAR_GPC_NB_MAX) {
-        return gpc_refuse(issue, inv, "gpc.nb", cfg->nb, 0.0, GEAR_GPC_NB_MAX, "degree of B (GEAR_GPC_NB_MAX)");
-    }
-    if (cfg->d > GEAR_GPC_D_MAX) {
-        return gpc_refuse(issue, inv, "gpc.d", cfg->d, 0.0, GEAR_GPC_D_MAX, "model dead time (GEAR_GPC_D_MAX)");
+    static const gpc_range_t model[3] = {{"gpc.na", 1.0, GEAR_GPC_NA_MAX, "degree of A (GEAR_GPC_NA_MAX)"},
+                                         {"gpc.nb", 0.0, GEAR_GPC_NB_MAX, "degree of B (GEAR_GPC_NB_MAX)"},
+                                         {"gpc.d", 0.0, GEAR_GPC_D_MAX, "model dead time (GEAR_GPC_D_MAX)"}};
+    const double vm[3] = {cfg->na, cfg->nb, cfg->d};
+    int rc = gpc_check_ranges(model, vm, 3U, issue);
+    if (rc != 0) {
+        return rc;
     }
     if (!gpc_in(cfg->a[0], 1.0 - 1e-12, 1.0 + 1e-12)) {
         return gpc_refuse(issue, inv, "gpc.a[0]", cfg->a[0], 1.0, 1.0, "A(z^-1) is monic");
@@ -134,24 +164,17 @@ GPC_INIT_FN static int gpc_check(const gear_gpc_cfg_t *cfg, unsigned *n1, gear_c
     if ((cfg->nu < 1U) || (cfg->nu > numax)) {
         return gpc_refuse(issue, inv, "gpc.nu", cfg->nu, 1.0, numax, "control horizon: <= n2 - n1 + 1, GEAR_GPC_NU_MAX");
     }
-    if (!gpc_in(cfg->lambda, 1e-12, RANGE_MAX)) {
-        return gpc_refuse(issue, inv, "gpc.lambda", cfg->lambda, 1e-12, RANGE_MAX, "control weight");
-    }
-    if (!gpc_in(cfg->x_gain, 0.0, 10.0)) {
-        return gpc_refuse(issue, inv, "gpc.x_gain", cfg->x_gain, 0.0, 10.0, "outer x loop, 1/tau");
-    }
-    if (!gpc_in(cfg->u_max, 1e-6, 8.0)) {
-        return gpc_refuse(issue, inv, "gpc.u_max", cfg->u_max, 1e-6, 8.0, "|u| limit (> 0)");
-    }
-    if (!gpc_in(cfg->du_max, 1e-6, 8.0)) {
-        return gpc_refuse(issue, inv, "gpc.du_max", cfg->du_max, 1e-6, 8.0, "|du| limit per sample (> 0)");
-    }
-    if (cfg->constrained > 1U) {
-        return gpc_refuse(issue, inv, "gpc.constrained", cfg->constrained, 0.0, 1.0, "0 or 1");
-    }
-    if ((cfg->qp_iter_max < 1U) || (cfg->qp_iter_max > GEAR_GPC_QP_ITER_MAX)) {
-        return gpc_refuse(issue, inv, "gpc.qp_iter_max", cfg->qp_iter_max, 1.0, GEAR_GPC_QP_ITER_MAX,
-                          "QP working-set changes per step (GEAR_GPC_QP_ITER_MAX)");
+    static const gpc_range_t rest[6] = {{"gpc.lambda", 1e-12, RANGE_MAX, "control weight"},
+                                        {"gpc.x_gain", 0.0, 10.0, "outer x loop, 1/tau"},
+                                        {"gpc.u_max", 1e-6, 8.0, "|u| limit (> 0)"},
+                                        {"gpc.du_max", 1e-6, 8.0, "|du| limit per sample (> 0)"},
+                                        {"gpc.constrained", 0.0, 1.0, "0 or 1"},
+                                        {"gpc.qp_iter_max", 1.0, GEAR_GPC_QP_ITER_MAX,
+                                         "QP working-set changes per step (GEAR_GPC_QP_ITER_MAX)"}};
+    const double vr[6] = {cfg->lambda, cfg->x_gain, cfg->u_max, cfg->du_max, cfg->constrained, cfg->qp_iter_max};
+    rc = gpc_check_ranges(rest, vr, 6U, issue);
+    if (rc != 0) {
+        return rc;
     }
     if ((cfg->constrained != 0U) && (cfg->lambda < GPC_QP_LAMBDA_MIN)) {
         return gpc_refuse(issue, -GEAR_ERANGE, "gpc.lambda", cfg->lambda, GPC_QP_LAMBDA_MIN, RANGE_MAX,
@@ -429,10 +452,11 @@ static int32_t gpc_mant(double v, unsigned sh)
 /* The loaded quantities before they are written to a gear_gpc_t (init checks all of them first). */
 static struct {
     unsigned nu, nc, na, ndu, nk, nrows;
-    double smin, smax; /* sqrt of the extreme diagonal entries of D */
+    double dmax; /* the largest diagonal entry of D = A H^-1 A' (and so of |D|) */
+    double bmax; /* a bound of |B| = |(D_WW)^-1| over the independent working sets */
 #if GEAR_FIXED_POINT
     uint8_t shift[GEAR_GPC_NU_MAX];
-    unsigned d_shift, l_shift;
+    unsigned d_shift, b_shift;
 #endif
 } gpc_prep;
 
@@ -470,8 +494,21 @@ GPC_INIT_FN static int gpc_prepare(const gear_gpc_cfg_t *cfg, gear_cfg_issue_t *
         dmax = (dcc > dmax) ? dcc : dmax;
         dmin = (dcc < dmin) ? dcc : dmin;
     }
-    gpc_prep.smax = gpc_sqrt(dmax);
-    gpc_prep.smin = (nc > 0U) ? gpc_sqrt(dmin) : 0.0;
+    /* |B_ij| <= ||B||_2 = 1 / lambda_min(A_W H^-1 A_W') <= lambda_max(H) / sigma_min(A_W)^2, and
+     * sigma_min(A_W)^2 >= 1 / (nu + 1) for every linearly independent set of these rows, nu <= 8
+     * (checked by enumeration in tests/test_core_qp_oracle.py); lambda_max(H) <= its largest
+     * absolute row sum. */
+    double hmax = 0.0;
+    for (unsigned i = 0U; i < nu; i++) {
+        double s = 0.0;
+        for (unsigned k = 0U; k < nu; k++) {
+            s += gpc_abs(ds->h[i][k]);
+        }
+        hmax = (s > hmax) ? s : hmax;
+    }
+    gpc_prep.dmax = dmax;
+    gpc_prep.bmax = hmax * (double)(nu + 1U);
+    (void)dmin;
 #if GEAR_FIXED_POINT
     for (unsigned i = 0U; i < gpc_prep.nrows; i++) {
         double vmax = 0.0;
@@ -487,12 +524,14 @@ GPC_INIT_FN static int gpc_prepare(const gear_gpc_cfg_t *cfg, gear_cfg_issue_t *
         gpc_prep.shift[i] = (uint8_t)sh;
     }
     if (nc > 0U) {
-        /* |D_ij| <= sqrt(D_ii D_jj) <= dmax; |L_ij| <= sqrt(D_ii / d_j) <= 32 smax/smin for the pivots
-         * d_j >= 2^-10 D_jj that are kept. Both below 2^29 (a factor 2 of margin under the 2^30
-         * clamp, gear_num.h). */
-        gpc_prep.d_shift = gpc_shift_for(dmax, 29U);
-        gpc_prep.l_shift = gpc_shift_for(32.0 * gpc_prep.smax / gpc_prep.smin, 29U);
-        if ((gpc_prep.d_shift < 8U) || (gpc_prep.l_shift < 8U) || (gpc_prep.d_shift > 40U)) {
+        /* |D_ij| <= sqrt(D_ii D_jj) <= dmax and the bound of |B|: both mantissas below 2^29 (the
+         * QP's matrix clamp, QP_MCLAMP). The QP's shifts (gpc_qp) then lie in [1, 62]. */
+        const unsigned dsh = gpc_shift_for(dmax, 29U);
+        const unsigned bsh = gpc_shift_for(gpc_prep.bmax, 29U);
+        gpc_prep.d_shift = (dsh > 27U) ? 27U : dsh;                   /* primal: d_shift + 4 <= 31 */
+        gpc_prep.b_shift = (bsh + gpc_prep.d_shift > 58U) ? 58U - gpc_prep.d_shift : bsh; /* beta */
+        if ((gpc_prep.d_shift < 8U) || (gpc_prep.b_shift < 5U) || (gpc_prep.b_shift > 31U) ||
+            (gpc_prep.b_shift + gpc_prep.d_shift < 28U)) {
             return gpc_refuse(issue, -GEAR_ERANGE, "gpc.lambda", cfg->lambda, GPC_QP_LAMBDA_MIN, RANGE_MAX,
                               "the QP's dual Hessian does not fit the fixed-point format");
         }
@@ -545,7 +584,7 @@ GPC_INIT_FN int gear_gpc_init(gear_gpc_t *g, const gear_gpc_cfg_t *cfg)
 #if GEAR_FIXED_POINT
     g->shift0 = g->shift[0];
     g->d_shift = (uint8_t)gpc_prep.d_shift;
-    g->l_shift = (uint8_t)gpc_prep.l_shift;
+    g->b_shift = (uint8_t)gpc_prep.b_shift;
 #endif
     for (unsigned c1 = 0U; c1 < nc; c1++) {
         for (unsigned c2 = 0U; c2 < nc; c2++) {
@@ -555,11 +594,15 @@ GPC_INIT_FN int gear_gpc_init(gear_gpc_t *g, const gear_gpc_cfg_t *cfg)
             g->dq[c1][c2] = (gear_real_t)gpc_pair(ds, nu, c1, c2);
 #endif
         }
+    }
+    for (unsigned i = 0U; (nc > 0U) && (i < nu); i++) {
+        for (unsigned k = 0U; k <= i; k++) {
 #if GEAR_FIXED_POINT
-        g->dthr[c1] = g->dq[c1][c1] >> 10;
+            g->hq[((i * (i + 1U)) >> 1) + k] = gpc_mant(ds->h[i][k], gpc_prep.b_shift);
 #else
-        g->dthr[c1] = g->dq[c1][c1] * (gear_real_t)(1.0 / 1024.0);
+            g->hq[((i * (i + 1U)) >> 1) + k] = (gear_real_t)ds->h[i][k];
 #endif
+        }
     }
     gear_gpc_reset(g);
     return 0;
@@ -575,352 +618,742 @@ GPC_INIT_FN void gear_gpc_reset(gear_gpc_t *g)
     memset(g->dyh, 0, sizeof(g->dyh));
     memset(g->dah, 0, sizeof(g->dah));
     g->nw = 0U;
+    g->qage = 0U;
     g->qp_flags = 0U;
     g->qp_iterations = 0U;
-    memset(g->z, 0, sizeof(g->z));
+    memset(&g->qw, 0, sizeof(g->qw));
     g->primed = 0U;
     gpc_update_fast(g);
 }
 
 /* ================================================================ the QP (dual active set) */
 
-/* Vectors of the QP (constraint values, multipliers, right-hand sides): gear_real_t (fixed: Q27,
- * stored values clamped to +-2^30). A dot product of a matrix row with a vector: qacc_t. */
+/* Notation (gear_gpc.h): rows a_c of A (c < nu: e_c, the merged first move and the du rows;
+ * c = nu - 1 + i: the u row of move i, the prefix sum e_0 + .. + e_i), D = A H^-1 A' (constant,
+ * g->dq; row c holds H^-1 a_c in its first nu entries), the working set W (g->ws, g->side, in
+ * any order), each member oriented by its side s_k (+1 upper, -1 lower bound) so that its
+ * multiplier mu_k = s_k lambda_k is >= 0 when dual feasible, B = (S D_WW S)^-1 (g->bq, packed
+ * lower triangle, in ws order; S = diag(s)), the primal U = U* - sum_k s_k mu_k D[ws_k][0..nu-1]
+ * and the constraint values A U: one entry or one prefix sum of U.
+ *
+ * Each iteration either adds the most violated constraint c (side s_c; a full Goldfarb-Idnani
+ * step: beta = B S D_Wc s_c, q = D_cc - s_c D_cW S beta, the working set's new optimum is
+ * [mu - t beta; t] with t = |a_c'U - b_c| / q, and B grows by one row, O(|W|^2)) or, when that
+ * optimum has a negative multiplier, steps the multipliers towards it until the first one
+ * reaches zero and drops that constraint (a rank-1 downdate of B, O(|W|^2)). No factor is
+ * re-formed: every change is one rank-1 update of B and of the working set's optimum; the primal
+ * and the constraint values are formed from mu (nu |W| products, nu - 1 additions) only where a
+ * scan needs them.
+ *
+ * Start (the first that applies):
+ *   - warm: the previous step's W with its B (D is constant, only U* and the bounds move),
+ *     taken when its optimum mu* = B S (A_W U* - b_W) is >= 0;
+ *   - saturated: every move at its du bound on the side of the whole horizon's excess
+ *     (W = rows 0..nu-1 with one side, whose D_WW = H^-1, so B = H: exact, from init), taken
+ *     when its mu* is >= 0: the most frequent answer when the limits are tight;
+ *   - cold: W empty.
+ * A warm W whose optimum has a negative multiplier is not repaired by dropping those one by
+ * one: on the closed loop and on random states the saturated or cold start takes fewer changes
+ * and bounds them by the cold start's (tests/test_core_qp_oracle.py). B accumulates rounding
+ * with its updates: after QP_AGE_MAX of them since it was last exact, the next solve does not
+ * start warm. */
+
+#define QP_AGE_MAX 48U /* B updates before a forced fresh start (the drift bound) */
+
+/* Offset of row a in a packed lower triangle. */
+#define QP_ROW(a) (((a) * ((a) + 1U)) >> 1)
+
+/* GEAR_GPC_QP_FAST_NU: the primal and the scan, the kernels that run over the moves, are also
+ * built for this nu as a compile-time constant (loops unrolled, the moves in registers); any
+ * other nu takes the general kernels. The same source either way, so both give the same bits
+ * (fixed build: every sum is exact in int64 and rounded at the same points). 0 on ARMv6-M
+ * (flash). */
+#ifndef GEAR_GPC_QP_FAST_NU
+#if defined(__ARM_ARCH_6M__)
+#define GEAR_GPC_QP_FAST_NU 0
+#else
+#define GEAR_GPC_QP_FAST_NU 5
+#endif
+#endif
+#if (GEAR_GPC_QP_FAST_NU < 0) || (GEAR_GPC_QP_FAST_NU > GEAR_GPC_NU_MAX)
+#error "GEAR_GPC_QP_FAST_NU must be 0 (none) or a control horizon in [1, GEAR_GPC_NU_MAX]"
+#endif
+#if defined(__GNUC__) && !defined(__clang__)
+#define QP_UNROLL _Pragma("GCC unroll 8")
+#else
+#define QP_UNROLL
+#endif
+
 #if GEAR_FIXED_POINT
-/* The QP's 32 x 32 -> 64 products: gear_mul64, as a function on ARMv6-M (flash, see QP_FN). */
+/* Formats (value = mantissa * 2^-shift): U*, U, constraint values, bounds and violations Q23
+ * (range +-128 at the clamp: the u rows' sums of up to 8 moves of +-16); multipliers, beta and
+ * step lengths Q27; D: g->d_shift, B and H: g->b_shift, both chosen at init so that the
+ * mantissas are below 2^29 (B: by the bound ||B|| <= lambda_max(H) (nu + 1)) and every shift of
+ * a sum below lies in [1, 31]. Every stored vector entry is clamped to +-2^30 and every B entry
+ * to +-2^29 (a clamp flags the step GEAR_FLAG_QP_CAPPED: the move is feasible, not exact), so a
+ * product of a vector entry and a matrix entry is below 2^59 and a sum of GEAR_GPC_NU_MAX = 8 of
+ * them and a rounding term below 2^62.1. */
+#define QP_VQ 23U
+#define QP_SH (GEAR_Q_SIG - QP_VQ) /* 4 */
+#define QP_LQ 27U
+#define QP_CLAMP ((int32_t)1 << 30)
+#define QP_MCLAMP ((int32_t)1 << 29)
+#define QP_TOL ((int32_t)8)            /* 2^-20 in Q23: 0.1 torque LSB */
+#define QP_BETA_TOL ((int32_t)1 << 17) /* 2^-10 in Q27: a combination coefficient that counts */
+_Static_assert(GEAR_GPC_NU_MAX <= 8, "a QP dot product of <= 8 products < 2^59 stays below 2^62.1");
+_Static_assert(GEAR_GPC_NC_MAX <= 16, "the working-set mask is 16 bits");
+typedef int32_t qv_t;
+typedef int64_t qd_t; /* a difference of two values (compared only) */
+
+/* The exact 32 x 32 -> 64-bit products; on ARMv6-M functions (each inline copy of the
+ * four-multiply form is about 40 bytes of flash, and the M0 image must fit 32 KiB). */
 #if defined(__ARM_ARCH_6M__)
 __attribute__((noinline)) static int64_t qp_mul(int32_t a, int32_t b) { return gear_mul64(a, b); }
+__attribute__((noinline)) static uint64_t qp_umul(uint32_t a, uint32_t b) { return gear_umul64(a, b); }
 #else
-static GEAR_ALWAYS_INLINE int64_t qp_mul(int32_t a, int32_t b) { return gear_mul64(a, b); }
-#endif
-typedef int64_t qacc_t;
-typedef int64_t qval_t; /* a constraint value (Q27, unclamped: only compared) */
-#define QP_CLAMP ((int32_t)1 << 30)
-#define QP_SH 4U            /* the QP's vectors are in Q(27 - QP_SH) = Q23: range +-128 at the clamp */
-#define QP_TOL ((int64_t)8) /* 2^-20 in Q23: 0.1 torque LSB */
-#define QP_BETA_TOL ((int32_t)1 << 17) /* 2^-10 in Q27: a combination coefficient that counts */
-_Static_assert(GEAR_GPC_NU_MAX <= 8, "a QP dot product of <= 8 products < 2^60 stays below 2^63");
-_Static_assert(GEAR_GPC_NC_MAX <= 16, "the working-set mask is 16 bits");
-#else
-typedef gear_real_t qacc_t;
-typedef gear_real_t qval_t;
-#define QP_TOL ((gear_real_t)9.5367431640625e-07) /* 2^-20 */
-#define QP_BETA_TOL ((gear_real_t)9.765625e-04)      /* 2^-10 */
+#define qp_mul gear_mul64
+#define qp_umul gear_umul64
 #endif
 
-/* The per-solve data (on the stack, about 100 B). */
-typedef struct {
-    gear_real_t lo0, hi0, ulo, uhi, dmax; /* bounds: row 0, u rows, du rows (+-dmax) */
-    gear_real_t r[GEAR_GPC_NU_MAX];    /* z - b of the working set, in factor order */
-    gear_real_t y[GEAR_GPC_NU_MAX];    /* L^-1 r */
-    gear_real_t lam[GEAR_GPC_NU_MAX];  /* the current (dual-feasible) multipliers */
-    gear_real_t lams[GEAR_GPC_NU_MAX]; /* the working set's own solution */
-    uint16_t mask;                     /* working-set membership */
-    bool range;                        /* fixed: a value was clamped (the result is not exact) */
-} qp_ws_t;
-
-#if GEAR_FIXED_POINT
-/* (v + 2^(sh-1)) >> sh for 1 <= sh < 63 (rounding, ties up). */
-static GEAR_ALWAYS_INLINE int64_t qp_rsh(int64_t v, unsigned sh) { return gpc_asr(v + ((int64_t)1 << (sh - 1U)), sh); }
-
-/* Stores a Q value, clamped to +-2^30 (and flagged). */
-static GEAR_ALWAYS_INLINE int32_t qp_store(qp_ws_t *w, int64_t v)
+/* v / 2^sh rounded (ties up) for 1 <= sh <= 31 (from the 32-bit halves on a 32-bit core). */
+static GEAR_ALWAYS_INLINE int64_t qp_rsh(int64_t v, unsigned sh)
 {
-    if ((v > QP_CLAMP) || (v < -QP_CLAMP)) {
-        w->range = true;
-        return (v > 0) ? QP_CLAMP : -QP_CLAMP;
+    return gpc_asr_lt32(v + (int64_t)((uint32_t)1U << (sh - 1U)), sh);
+}
+
+/* v clamped to +-lim; a clamp marks the solve inexact. */
+static GEAR_ALWAYS_INLINE int32_t qp_sat(gear_gpc_qpws_t *w, int64_t v, int32_t lim)
+{
+    if ((v > lim) || (v < -lim)) {
+        w->range = 1U;
+        return (v > 0) ? lim : -lim;
     }
     return (int32_t)v;
 }
 
-/* 1/d for a pivot mantissa d (value d * 2^-dsh, 0 < d < 2^31): *m in [2^30, 2^31) and *sh with
- * 1/value = m * 2^-sh. One 64/32-bit division. */
-static void qp_recip(int32_t d, unsigned dsh, int32_t *m, uint8_t *sh)
+/* base - a b / 2^sh (1 <= sh <= 31), rounded once and clamped to +-lim: the update of every
+ * rank-1 step. One function on ARMv6-M, where each inline copy of the 64-bit arithmetic is
+ * about 80 bytes of flash. */
+#if defined(__ARM_ARCH_6M__)
+__attribute__((noinline))
+#else
+GEAR_ALWAYS_INLINE
+#endif
+static int32_t qp_fms(gear_gpc_qpws_t *w, int32_t base, int32_t a, int32_t b, unsigned sh, int32_t lim)
 {
-    uint32_t dn = (uint32_t)d;
-    unsigned e = 0U;
-    while (dn < 0x40000000U) { /* at most 30 steps; d >= 1 */
-        dn <<= 1;
-        e++;
-    }
-    uint64_t q = ((uint64_t)1 << 61) / dn; /* (2^30, 2^31] */
-    unsigned s = 61U - dsh - e;
-    if (q >= ((uint64_t)1 << 31)) {
-        q >>= 1;
-        s--;
-    }
-    *m = (int32_t)q;
-    *sh = (uint8_t)s;
+    return qp_sat(w, (int64_t)base - qp_rsh(qp_mul(a, b), sh), lim);
 }
+
+/* v * 2^-sh for any signed shift (sh > 0: rounded right shift, sh <= 0: left shift), clamped. */
+QP_FN static int32_t qp_scale(gear_gpc_qpws_t *w, int64_t v, int sh, int32_t lim)
+{
+    if (sh > 31) { /* 32..62: floor by sh - 31 first; floor((floor(v/2^a) + 2^(b-1)) / 2^b) is
+                      floor((v + 2^(a+b-1)) / 2^(a+b)), so the result is rounded once */
+        v = gpc_asr_lt32(v, (unsigned)sh - 31U);
+        sh = 31;
+    }
+    if (sh > 0) {
+        return qp_sat(w, qp_rsh(v, (unsigned)sh), lim);
+    }
+    for (int k = sh; k < 0; k++) {
+        v = (v > lim) ? lim : ((v < -lim) ? -lim : v);
+        v *= 2;
+    }
+    return qp_sat(w, v, lim);
+}
+
+/* 1/x for x >= 1: returns m in (2^30, 2^31) and *e with 1/x = m * 2^-e (relative error below
+ * 2^-29). Newton's iteration y <- y (2 - X y) on X = x normalised to [1/2, 1), from the linear
+ * start 48/17 - 32/17 X (error below 1/17), three times: 1/17 -> 2^-8.2 -> 2^-16.4 -> below the
+ * truncation of the Q30 result. Integer only and no division: ARMv6-M has none, and a 64-bit
+ * one is a libgcc call of hundreds of instructions on either core. */
+QP_FN static uint32_t qp_recip(uint32_t x, unsigned *e)
+{
+    unsigned n = 0U;
+    uint32_t xn = x;
+    while (xn < 0x80000000U) { /* x >= 1: at most 31 steps (__builtin_clz is a call on ARMv6-M) */
+        xn <<= 1;
+        n++;
+    }
+    uint32_t y = 3031741621U - (uint32_t)(qp_umul(xn, 2021161081U) >> 32); /* 1/X in Q30 */
+    for (unsigned k = 0U; k < 3U; k++) {
+        const int64_t err = (int64_t)(((uint64_t)1 << 62) - qp_umul(xn, y)); /* 1 - X y, Q62 */
+        const int32_t e31 = (int32_t)(err >> 31);                                /* |.| < 2^27 */
+        y = (uint32_t)((int64_t)y + ((qp_mul((int32_t)y, e31) + ((int64_t)1 << 30)) >> 31));
+    }
+    *e = 62U - n;
+    return (y >= 0x80000000U) ? 0x7FFFFFFFU : y;
+}
+#else
+typedef gear_real_t qv_t;
+typedef gear_real_t qd_t;
+#define QP_TOL ((gear_real_t)9.5367431640625e-07) /* 2^-20 */
+#define QP_BETA_TOL ((gear_real_t)9.765625e-04)    /* 2^-10 */
 #endif
 
+/* v if s > 0, else -v. */
+static GEAR_ALWAYS_INLINE qv_t qp_sgn(qv_t v, int s) { return (s > 0) ? v : -v; }
+
 /* The bound of constraint c on side sd (+1 upper, -1 lower). */
-static inline gear_real_t qp_bound(const gear_gpc_t *g, const qp_ws_t *w, unsigned c, int sd)
+static GEAR_ALWAYS_INLINE qv_t qp_bound(const gear_gpc_qpws_t *w, unsigned nu, unsigned c, int sd)
 {
     if (c == 0U) {
         return (sd > 0) ? w->hi0 : w->lo0;
     }
-    if (c < g->nu) {
+    if (c < nu) {
         return (sd > 0) ? w->dmax : -w->dmax;
     }
     return (sd > 0) ? w->uhi : w->ulo;
 }
 
-/* a_c'U for the multipliers lam of the working set: z_c - sum_k D[c][ws_k] lam_k. */
-QP_FN static qval_t qp_value(const gear_gpc_t *g, unsigned c, const gear_real_t *lam)
+/* y = T x for the symmetric k x k matrix T (packed lower triangle; fixed: in B's format, x in
+ * Q(xq), y in Q27 with the sums rounded once: shift b_shift + xq - 27 in [1, 31]). */
+QP_FN static void qp_symv(gear_gpc_qpws_t *w, const gear_qm_t *t, const qv_t *x, qv_t *y, unsigned k, unsigned sh)
 {
-    const gear_qm_t *dc = g->dq[c];
 #if GEAR_FIXED_POINT
-    qacc_t acc = 0;
-    for (unsigned k = 0U; k < g->nw; k++) {
-        acc += qp_mul(dc[g->ws[k]], lam[k]);
-    }
-    return (int64_t)g->z[c] - qp_rsh(acc, g->d_shift);
-#else
-    qacc_t acc = g->z[c];
-    for (unsigned k = 0U; k < g->nw; k++) {
-        acc = GEAR_FMA(-dc[g->ws[k]], lam[k], acc);
-    }
-    return acc;
-#endif
-}
-
-/* y_k = r_k - sum_{i<k} L[k][i] y_i for k = from..nw-1. */
-QP_FN static void qp_forward(const gear_gpc_t *g, qp_ws_t *w, unsigned from)
-{
-    for (unsigned k = from; k < g->nw; k++) {
-        const gear_qm_t *lk = g->l[k];
-#if GEAR_FIXED_POINT
-        qacc_t acc = 0;
-        for (unsigned i = 0U; i < k; i++) {
-            acc += qp_mul(lk[i], w->y[i]);
+    for (unsigned a = 0U; a < k; a++) {
+        const gear_qm_t *p = t + QP_ROW(a);
+        int64_t acc = 0;
+        for (unsigned b = 0U; b <= a; b++) { /* row a */
+            acc += qp_mul(p[b], x[b]);
         }
-        w->y[k] = qp_store(w, (int64_t)w->r[k] - qp_rsh(acc, g->l_shift));
-#else
-        qacc_t acc = w->r[k];
-        for (unsigned i = 0U; i < k; i++) {
-            acc = GEAR_FMA(-lk[i], w->y[i], acc);
+        p += a;
+        for (unsigned b = a + 1U; b < k; b++) { /* column a below the diagonal */
+            p += b;
+            acc += qp_mul(*p, x[b]);
         }
-        w->y[k] = acc;
-#endif
+        y[a] = qp_sat(w, qp_rsh(acc, sh), QP_CLAMP);
     }
-}
-
-/* out = L^-T diag(d)^-1 y: the working set's multipliers (y in Q27, extra = 0), or beta for
- * y = L^-1 D_Wc in D's format (fixed: extra = d_shift - 27, the result is in Q27 again). */
-QP_FN static void qp_backsolve(const gear_gpc_t *g, qp_ws_t *w, const gear_real_t *y, gear_real_t *out, int extra)
-{
-#if !GEAR_FIXED_POINT
-    (void)extra;
-#endif
-    for (unsigned kk = g->nw; kk > 0U; kk--) {
-        const unsigned k = kk - 1U;
-#if GEAR_FIXED_POINT
-        const int64_t wk = qp_rsh(qp_mul(y[k], g->inv_d_m[k]), (unsigned)((int)g->inv_d_sh[k] + extra));
-        qacc_t acc = 0;
-        for (unsigned j = k + 1U; j < g->nw; j++) {
-            acc += qp_mul(g->l[j][k], out[j]);
-        }
-        out[k] = qp_store(w, wk - qp_rsh(acc, g->l_shift));
-#else
-        (void)w;
-        qacc_t acc = y[k] * g->inv_d[k];
-        for (unsigned j = k + 1U; j < g->nw; j++) {
-            acc = GEAR_FMA(-g->l[j][k], out[j], acc);
-        }
-        out[k] = acc;
-#endif
-    }
-}
-
-/* Appends constraint c on side sd with r_c = z_c - b_c: the new row of L, its pivot and y.
- * Returns false (nothing appended) when c is linearly dependent on the working set (normalised
- * pivot below 2^-10); t then holds L^-1 D_Wc (in D's format) for the dependent step. */
-QP_FN static bool qp_append(gear_gpc_t *g, qp_ws_t *w, unsigned c, int sd, gear_real_t rc, gear_qm_t *t)
-{
-    const unsigned k = g->nw;
-    const gear_qm_t *dc = g->dq[c];
-    gear_qm_t *lk = g->l[k];
-#if GEAR_FIXED_POINT
-    const unsigned lsh = g->l_shift;
-    for (unsigned i = 0U; i < k; i++) {
-        qacc_t acc = 0;
-        for (unsigned j = 0U; j < i; j++) {
-            acc += qp_mul(g->l[i][j], t[j]);
-        }
-        t[i] = qp_store(w, (int64_t)dc[g->ws[i]] - qp_rsh(acc, lsh));
-    }
-    qacc_t acc = 0;
-    for (unsigned i = 0U; i < k; i++) {
-        /* L[k][i] = t_i / d_i in L's format: t (2^-dsh) * m (2^-sh) -> 2^-lsh */
-        lk[i] = qp_store(w, qp_rsh(qp_mul(t[i], g->inv_d_m[i]), (unsigned)g->d_shift + g->inv_d_sh[i] - lsh));
-        acc += qp_mul(lk[i], t[i]);
-    }
-    const int64_t dk = (int64_t)dc[c] - qp_rsh(acc, lsh);
-    if (dk < (int64_t)g->dthr[c]) {
-        return false;
-    }
-    qp_recip((int32_t)dk, g->d_shift, &g->inv_d_m[k], &g->inv_d_sh[k]);
 #else
     (void)w;
-    for (unsigned i = 0U; i < k; i++) {
-        qacc_t acc = dc[g->ws[i]];
-        for (unsigned j = 0U; j < i; j++) {
-            acc = GEAR_FMA(-g->l[i][j], t[j], acc);
+    (void)sh;
+    /* one sweep over the packed entries, each used for its row and its column */
+    for (unsigned a = 0U; a < k; a++) {
+        const gear_real_t xa = x[a];
+        gear_real_t s = 0;
+        for (unsigned b = 0U; b < a; b++) {
+            const gear_real_t tab = *t++;
+            s = GEAR_FMA(tab, x[b], s);
+            y[b] = GEAR_FMA(tab, xa, y[b]);
         }
-        t[i] = acc;
+        y[a] = GEAR_FMA(*t++, xa, s);
     }
-    qacc_t acc = dc[c];
-    for (unsigned i = 0U; i < k; i++) {
-        lk[i] = t[i] * g->inv_d[i];
-        acc = GEAR_FMA(-lk[i], t[i], acc);
-    }
-    if (!(acc >= g->dthr[c])) {
-        return false;
-    }
-    g->inv_d[k] = (gear_real_t)1 / acc;
 #endif
+}
+
+#if GEAR_FIXED_POINT
+/* Move i of the primal: U*_i - sum_j lam_j rows_j[i], rounded once. */
+static GEAR_ALWAYS_INLINE void qp_primal_move(gear_gpc_qpws_t *w, const gear_qm_t *const *rows, const int32_t *lam,
+                                              unsigned nw, unsigned i, unsigned sh)
+{
+    int64_t acc = 0;
+    for (unsigned j = 0U; j < nw; j++) {
+        acc += qp_mul(rows[j][i], lam[j]);
+    }
+    w->u[i] = qp_sat(w, (int64_t)w->ustar[i] - qp_rsh(acc, sh), QP_CLAMP);
+}
+#endif
+
+/* w->u = U* - sum_j s_j mu_j D[ws_j][0..nu-1] for the multipliers w->mu; nu = qn when qn > 0
+ * (the loops over the moves unrolled), else g->nu. */
+static GEAR_ALWAYS_INLINE void qp_primal_n(gear_gpc_t *g, unsigned qn)
+{
+    gear_gpc_qpws_t *w = &g->qw;
+    const unsigned nw = g->nw;
+#if GEAR_FIXED_POINT
+    const gear_qm_t *rows[GEAR_GPC_NU_MAX];
+    int32_t lam[GEAR_GPC_NU_MAX];
+    for (unsigned j = 0U; j < nw; j++) {
+        rows[j] = g->dq[g->ws[j]];
+        lam[j] = qp_sgn(w->mu[j], g->side[j]);
+    }
+    const unsigned sh = (unsigned)g->d_shift + QP_SH;
+    if (qn > 0U) {
+        QP_UNROLL
+        for (unsigned i = 0U; i < qn; i++) {
+            qp_primal_move(w, rows, lam, nw, i, sh);
+        }
+    } else {
+        for (unsigned i = 0U; i < g->nu; i++) {
+            qp_primal_move(w, rows, lam, nw, i, sh);
+        }
+    }
+#else
+    if (qn > 0U) {
+        gear_real_t u[GEAR_GPC_NU_MAX];
+        QP_UNROLL
+        for (unsigned i = 0U; i < GEAR_GPC_NU_MAX; i++) {
+            u[i] = (i < qn) ? w->ustar[i] : (gear_real_t)0; /* every entry: no maybe-uninitialized */
+        }
+        for (unsigned j = 0U; j < nw; j++) {
+            const gear_qm_t *dr = g->dq[g->ws[j]];
+            const gear_real_t lj = qp_sgn(w->mu[j], g->side[j]);
+            QP_UNROLL
+            for (unsigned i = 0U; i < qn; i++) {
+                u[i] = GEAR_FMA(-dr[i], lj, u[i]);
+            }
+        }
+        QP_UNROLL
+        for (unsigned i = 0U; i < qn; i++) {
+            w->u[i] = u[i];
+        }
+    } else {
+        const unsigned nu = g->nu;
+        for (unsigned i = 0U; i < nu; i++) {
+            w->u[i] = w->ustar[i];
+        }
+        for (unsigned j = 0U; j < nw; j++) {
+            const gear_qm_t *dr = g->dq[g->ws[j]];
+            const gear_real_t lj = qp_sgn(w->mu[j], g->side[j]);
+            for (unsigned i = 0U; i < nu; i++) {
+                w->u[i] = GEAR_FMA(-dr[i], lj, w->u[i]);
+            }
+        }
+    }
+#endif
+}
+
+/* The scan's state: the best violation so far, its constraint and side. */
+typedef struct {
+    qd_t v;
+    unsigned c;
+    int s;
+} qp_best_t;
+
+/* Move i >= 1 of the scan: its du row (|U_i| <= dmax) and its u row (ulo <= cum <= uhi). */
+static GEAR_ALWAYS_INLINE void qp_scan_move(const gear_gpc_qpws_t *w, unsigned nu, unsigned mask, unsigned i,
+                                            qd_t *cum, qp_best_t *b)
+{
+    const qd_t v = w->u[i];
+    *cum += v; /* fixed: int64, |cum| <= 8 * 2^30 */
+    if ((mask & (1U << i)) == 0U) {
+        const qd_t over = ((v >= 0) ? v : -v) - (qd_t)w->dmax;
+        if (over > b->v) {
+            b->v = over;
+            b->c = i;
+            b->s = (v >= 0) ? 1 : -1;
+        }
+    }
+    if ((mask & (1U << (nu - 1U + i))) == 0U) {
+        const qd_t over = *cum - (qd_t)w->uhi;
+        const qd_t under = (qd_t)w->ulo - *cum;
+        if (over > b->v) {
+            b->v = over;
+            b->c = nu - 1U + i;
+            b->s = 1;
+        } else if (under > b->v) {
+            b->v = under;
+            b->c = nu - 1U + i;
+            b->s = -1;
+        }
+    }
+}
+
+/* The most violated constraint outside the working set at w->u: its index (nc when none
+ * exceeds QP_TOL), *side and *viol = |a_c'U - b_c|; nu = qn when qn > 0, else g->nu. */
+static GEAR_ALWAYS_INLINE unsigned qp_scan_n(gear_gpc_t *g, int *side, qv_t *viol, unsigned qn)
+{
+    gear_gpc_qpws_t *w = &g->qw;
+    const unsigned nu = (qn > 0U) ? qn : g->nu;
+    const unsigned mask = w->mask;
+    qp_best_t b = {QP_TOL, 2U * nu - 1U, 1};
+    qd_t cum = w->u[0];
+    if ((mask & 1U) == 0U) {
+        const qd_t over = cum - (qd_t)w->hi0;
+        const qd_t under = (qd_t)w->lo0 - cum;
+        if (over > b.v) {
+            b.v = over;
+            b.c = 0U;
+        } else if (under > b.v) {
+            b.v = under;
+            b.c = 0U;
+            b.s = -1;
+        }
+    }
+    if (qn > 0U) {
+        QP_UNROLL
+        for (unsigned i = 1U; i < qn; i++) {
+            qp_scan_move(w, qn, mask, i, &cum, &b);
+        }
+    } else {
+        for (unsigned i = 1U; i < nu; i++) {
+            qp_scan_move(w, nu, mask, i, &cum, &b);
+        }
+    }
+#if GEAR_FIXED_POINT
+    if (b.v > QP_CLAMP) {
+        w->range = 1U;
+        b.v = QP_CLAMP;
+    }
+    *viol = (int32_t)b.v;
+#else
+    *viol = b.v;
+#endif
+    *side = b.s;
+    return b.c;
+}
+
+QP_FN static void qp_primal(gear_gpc_t *g)
+{
+#if GEAR_GPC_QP_FAST_NU > 0
+    if ((g->nu == GEAR_GPC_QP_FAST_NU) && (g->qp_general == 0U)) {
+        qp_primal_n(g, GEAR_GPC_QP_FAST_NU);
+        return;
+    }
+#endif
+    qp_primal_n(g, 0U);
+}
+
+QP_FN static unsigned qp_scan(gear_gpc_t *g, int *side, qv_t *viol)
+{
+#if GEAR_GPC_QP_FAST_NU > 0
+    if ((g->nu == GEAR_GPC_QP_FAST_NU) && (g->qp_general == 0U)) {
+        return qp_scan_n(g, side, viol, GEAR_GPC_QP_FAST_NU);
+    }
+#endif
+    return qp_scan_n(g, side, viol, 0U);
+}
+
+/* beta = B S D_Wc s_c into w->beta for c on side sd; returns q = D_cc - s_c D_cW S beta
+ * (fixed: in D's format, clamped). */
+QP_FN static qv_t qp_beta(gear_gpc_t *g, unsigned c, int sd)
+{
+    gear_gpc_qpws_t *w = &g->qw;
+    const unsigned nw = g->nw;
+    const gear_qm_t *dc = g->dq[c];
+    qv_t *dwc = w->tmp; /* S D_Wc s_c */
+    for (unsigned b = 0U; b < nw; b++) {
+        dwc[b] = qp_sgn(dc[g->ws[b]], g->side[b] * sd);
+    }
+#if GEAR_FIXED_POINT
+    qp_symv(w, g->bq, dwc, w->beta, nw, (unsigned)g->b_shift + g->d_shift - QP_LQ);
+    int64_t acc = 0;
+    for (unsigned a = 0U; a < nw; a++) {
+        acc += qp_mul(dwc[a], w->beta[a]);
+    }
+    return qp_sat(w, (int64_t)dc[c] - ((acc + ((int64_t)1 << (QP_LQ - 1U))) >> QP_LQ), QP_CLAMP);
+#else
+    for (unsigned a = 0U; a < nw; a++) {
+        w->beta[a] = 0;
+    }
+    qp_symv(w, g->bq, dwc, w->beta, nw, 0U);
+    gear_real_t q = dc[c];
+    for (unsigned a = 0U; a < nw; a++) {
+        q = GEAR_FMA(-dwc[a], w->beta[a], q);
+    }
+    return q;
+#endif
+}
+
+/* q is large enough for c to be independent of the working set (2^-10 D_cc, gear_gpc.h). */
+static GEAR_ALWAYS_INLINE bool qp_indep(const gear_gpc_t *g, unsigned c, qv_t q)
+{
+#if GEAR_FIXED_POINT
+    return q >= (g->dq[c][c] >> 10);
+#else
+    return q >= g->dq[c][c] * (gear_real_t)(1.0 / 1024.0);
+#endif
+}
+
+static GEAR_ALWAYS_INLINE void qp_aged(gear_gpc_t *g) { g->qage = (uint8_t)((g->qage < 255U) ? g->qage + 1U : 255U); }
+
+/* Adds constraint c on side sd with multiplier muc (0 unless it comes from a dependent step),
+ * violation viol = |a_c'U - b_c| at the current primal, beta and q from qp_beta: the working
+ * set's optimum w->mus = [mu - t beta; muc + t], t = viol / q, and B's new row: B += gamma beta',
+ * row k = [-gamma', 1/q], gamma = beta / q. */
+QP_FN static void qp_add(gear_gpc_t *g, unsigned c, int sd, qv_t viol, qv_t q, qv_t muc)
+{
+    gear_gpc_qpws_t *w = &g->qw;
+    const unsigned k = g->nw;
+    gear_qm_t *t = g->bq;
+    gear_qm_t *tk = g->bq + QP_ROW(k);
+#if GEAR_FIXED_POINT
+    unsigned e = 0U;
+    const int32_t m = (int32_t)qp_recip((uint32_t)q, &e); /* 1/q = m 2^-(e - d_shift) */
+    const int32_t tt = qp_scale(w, qp_mul(viol, m), (int)e - (int)g->d_shift - (int)QP_SH, QP_CLAMP);
+    const int gsh = (int)QP_LQ + (int)e - (int)g->d_shift - (int)g->b_shift;
+    for (unsigned a = 0U; a < k; a++) {
+        const int32_t ba = w->beta[a];
+        w->mus[a] = qp_fms(w, w->mu[a], tt, ba, QP_LQ, QP_CLAMP);
+        const int32_t ga = qp_scale(w, qp_mul(ba, m), gsh, QP_MCLAMP); /* B's format */
+        for (unsigned b = 0U; b <= a; b++) {
+            *t = qp_fms(w, *t, -ga, w->beta[b], QP_LQ, QP_MCLAMP);
+            t++;
+        }
+        tk[a] = -ga;
+    }
+    tk[k] = qp_scale(w, (int64_t)m, (int)e - (int)g->d_shift - (int)g->b_shift, QP_MCLAMP);
+    w->mus[k] = qp_sat(w, (int64_t)muc + tt, QP_CLAMP);
+#else
+    const gear_real_t iq = (gear_real_t)1 / q;
+    const gear_real_t tt = viol * iq;
+    for (unsigned a = 0U; a < k; a++) {
+        const gear_real_t ba = w->beta[a];
+        w->mus[a] = GEAR_FMA(-tt, ba, w->mu[a]);
+        const gear_real_t ga = ba * iq;
+        for (unsigned b = 0U; b <= a; b++) {
+            *t = GEAR_FMA(ga, w->beta[b], *t);
+            t++;
+        }
+        tk[a] = -ga;
+    }
+    tk[k] = iq;
+    w->mus[k] = muc + tt;
+#endif
+    w->mu[k] = muc;
     g->ws[k] = (uint8_t)c;
     g->side[k] = (int8_t)sd;
-    w->r[k] = rc;
     w->mask = (uint16_t)(w->mask | (1U << c));
     g->nw = (uint8_t)(k + 1U);
-    qp_forward(g, w, k);
-    return true;
+    qp_aged(g);
 }
 
-/* Removes the working-set entry at position p: the rows after it are appended again (their L
- * rows, pivots and y change; the rows before stay). lam follows the positions. */
-QP_FN static void qp_remove(gear_gpc_t *g, qp_ws_t *w, unsigned p)
+/* Drops working-set entry j (its multiplier is zero): B = B_{-j} - B_{-j,j} B_{j,-j} / B_jj and
+ * the working set's optimum mus_{-j} - B_{-j,j} mus_j / B_jj; the last entry moves to j. */
+QP_FN static void qp_drop(gear_gpc_t *g, unsigned j)
 {
+    gear_gpc_qpws_t *w = &g->qw;
     const unsigned n = g->nw;
-    uint8_t ws[GEAR_GPC_NU_MAX];
-    int8_t sd[GEAR_GPC_NU_MAX];
-    gear_real_t r[GEAR_GPC_NU_MAX];
-    gear_real_t lam[GEAR_GPC_NU_MAX];
-    unsigned m = 0U;
-    for (unsigned k = p + 1U; k < n; k++, m++) {
-        ws[m] = g->ws[k];
-        sd[m] = g->side[k];
-        r[m] = w->r[k];
-        lam[m] = w->lam[k];
+    gear_qm_t *t = g->bq;
+    qv_t *bj = w->tmp;         /* column j of B */
+    qv_t rho[GEAR_GPC_NU_MAX]; /* column j / B_jj */
+    for (unsigned a = 0U; a < n; a++) {
+        bj[a] = (a <= j) ? t[QP_ROW(j) + a] : t[QP_ROW(a) + j];
     }
-    w->mask = (uint16_t)(w->mask & ~(1U << g->ws[p]));
-    g->nw = (uint8_t)p;
-    gear_qm_t t[GEAR_GPC_NU_MAX];
-    for (unsigned j = 0U; j < m; j++) {
-        w->mask = (uint16_t)(w->mask & ~(1U << ws[j]));
-        const unsigned pos = g->nw;
-        if (qp_append(g, w, ws[j], sd[j], r[j], t)) {
-            w->lam[pos] = lam[j];
-        }
-        /* else: dependent on a subset of an independent set - only by rounding; dropped */
-    }
-}
-
-/* The dependent step: c (side sd) is a combination sum_k beta_k a_{ws_k}, beta = D_WW^-1 D_Wc.
- * Moving the multipliers along (-sd*beta, +sd) leaves the primal unchanged and raises the dual
- * objective; step until a multiplier of the working set reaches zero, drop that constraint and
- * take c in with its multiplier. Returns false when nothing blocks (the QP would be infeasible,
- * which the up-front test excludes up to rounding). */
-QP_FN static bool qp_dependent(gear_gpc_t *g, qp_ws_t *w, unsigned c, int sd, gear_real_t rc, const gear_qm_t *t)
-{
-    const unsigned n = g->nw;
-    /* beta = L^-T diag(d)^-1 t: a ratio of D's entries, in Q27 (|beta_k| = 1 for a cycle of
-     * du and u rows, the only dependence these rows have) */
-    gear_real_t beta[GEAR_GPC_NU_MAX];
+    const qv_t bjj = t[QP_ROW(j) + j];
+    const qv_t mj = w->mus[j];
 #if GEAR_FIXED_POINT
-    qp_backsolve(g, w, t, beta, (int)g->d_shift - GEAR_Q_SIG);
+    unsigned e = 0U;
+    const int32_t m = (int32_t)qp_recip((uint32_t)((bjj > 0) ? bjj : 1), &e); /* 1/B_jj = m 2^-(e - b_shift) */
+    for (unsigned a = 0U; a < n; a++) {
+        rho[a] = qp_scale(w, qp_mul(bj[a], m), (int)e - (int)QP_LQ, QP_CLAMP); /* Q27 */
+        w->mus[a] = qp_fms(w, w->mus[a], rho[a], mj, QP_LQ, QP_CLAMP);
+    }
 #else
-    qp_backsolve(g, w, t, beta, 0);
+    const gear_real_t ib = (gear_real_t)1 / bjj;
+    for (unsigned a = 0U; a < n; a++) {
+        rho[a] = bj[a] * ib;
+        w->mus[a] = GEAR_FMA(-rho[a], mj, w->mus[a]);
+    }
 #endif
+    for (unsigned a = 0U; a < n; a++) {
+        const qv_t ra = rho[a];
+        for (unsigned b = 0U; b <= a; b++) {
+#if GEAR_FIXED_POINT
+            *t = qp_fms(w, *t, ra, bj[b], QP_LQ, QP_MCLAMP);
+#else
+            *t = GEAR_FMA(-ra, bj[b], *t);
+#endif
+            t++; /* row and column j become 0 (unused: the last entry moves there) */
+        }
+    }
+    w->mask = (uint16_t)(w->mask & ~(1U << g->ws[j]));
+    const unsigned l = n - 1U;
+    if (j != l) {
+        t = g->bq;
+        const gear_qm_t *tl = g->bq + QP_ROW(l);
+        for (unsigned b = 0U; b < j; b++) {
+            t[QP_ROW(j) + b] = tl[b];
+        }
+        t[QP_ROW(j) + j] = tl[l];
+        for (unsigned a = j + 1U; a < l; a++) {
+            t[QP_ROW(a) + j] = tl[a];
+        }
+        g->ws[j] = g->ws[l];
+        g->side[j] = g->side[l];
+        w->mu[j] = w->mu[l];
+        w->mus[j] = w->mus[l];
+    }
+    g->nw = (uint8_t)l;
+    qp_aged(g);
+}
+
+/* The ratio test: among the k < n with num_k >= 0 and den_k > 0 selected by ok (bit k), the
+ * first with the smallest num_k / den_k; *ratio gets it (fixed: Q(qs), clamped). n when none. */
+QP_FN static unsigned qp_ratio_test(gear_gpc_qpws_t *w, const qv_t *num, const qv_t *den, unsigned ok, unsigned n,
+                                    qv_t *ratio, unsigned qs)
+{
     unsigned jb = n;
-    gear_real_t best = 0;
     for (unsigned k = 0U; k < n; k++) {
-        const gear_real_t b = (sd > 0) ? beta[k] : -beta[k];
-        const bool blocks = (g->side[k] > 0) ? (b > QP_BETA_TOL) : (b < -QP_BETA_TOL);
-        if (!blocks) {
+        if ((ok & (1U << k)) == 0U) {
             continue;
         }
-        const gear_real_t lk = (w->lam[k] >= 0) ? w->lam[k] : -w->lam[k];
-        const gear_real_t bk = (b >= 0) ? b : -b;
 #if GEAR_FIXED_POINT
-        const gear_real_t sk = qp_store(w, (int64_t)(((uint64_t)(uint32_t)lk << GEAR_Q_SIG) / (uint32_t)bk));
-#else
-        const gear_real_t sk = lk / bk;
-#endif
-        if ((jb == n) || (sk < best)) {
+        if ((jb == n) || (qp_umul((uint32_t)num[k], (uint32_t)den[jb]) < qp_umul((uint32_t)num[jb], (uint32_t)den[k]))) {
             jb = k;
-            best = sk;
         }
+#else
+        if ((jb == n) || (num[k] * den[jb] < num[jb] * den[k])) {
+            jb = k;
+        }
+#endif
     }
+    if (jb < n) {
+#if GEAR_FIXED_POINT
+        unsigned e = 0U;
+        const uint32_t m = qp_recip((uint32_t)den[jb], &e);
+        *ratio = qp_scale(w, (int64_t)qp_umul((uint32_t)num[jb], m), (int)e - (int)qs, QP_CLAMP);
+#else
+        (void)w;
+        (void)qs;
+        *ratio = num[jb] / den[jb];
+#endif
+    }
+    return jb;
+}
+
+/* The dependent case: a_c (side sd) is a combination of the working set's rows (q below 2^-10
+ * D_cc; beta its coefficients). Moving the multipliers along (-beta, +1) leaves the primal
+ * unchanged and raises the dual objective; step until a multiplier of the working set reaches
+ * zero, drop that constraint and add c with the multiplier reached. Returns false when nothing
+ * blocks (the QP would be infeasible, which the up-front test excludes up to rounding). */
+QP_FN static bool qp_dependent(gear_gpc_t *g, unsigned c, int sd, qv_t viol)
+{
+    gear_gpc_qpws_t *w = &g->qw;
+    const unsigned n = g->nw;
+    unsigned ok = 0U;
+    for (unsigned k = 0U; k < n; k++) {
+        ok |= (w->beta[k] > QP_BETA_TOL) ? (1U << k) : 0U;
+    }
+    qv_t best = 0;
+    const unsigned jb = qp_ratio_test(w, w->mu, w->beta, ok, n, &best, 27U); /* fixed: Q27 */
     if (jb == n) {
         return false;
     }
     for (unsigned k = 0U; k < n; k++) {
-        const gear_real_t b = (sd > 0) ? beta[k] : -beta[k];
 #if GEAR_FIXED_POINT
-        w->lam[k] = qp_store(w, (int64_t)w->lam[k] - qp_rsh(qp_mul(best, b), GEAR_Q_SIG));
+        w->mu[k] = qp_fms(w, w->mu[k], best, w->beta[k], QP_LQ, QP_CLAMP);
 #else
-        w->lam[k] = GEAR_FMA(-best, b, w->lam[k]);
+        w->mu[k] = GEAR_FMA(-best, w->beta[k], w->mu[k]);
 #endif
+        w->mus[k] = w->mu[k];
     }
-    qp_remove(g, w, jb);
-    gear_qm_t t2[GEAR_GPC_NU_MAX];
-    const unsigned pos = g->nw;
-    if (!qp_append(g, w, c, sd, rc, t2)) {
+    w->mu[jb] = 0;
+    w->mus[jb] = 0;
+    qp_drop(g, jb);
+    const qv_t q = qp_beta(g, c, sd);
+    if (!qp_indep(g, c, q)) {
         return false;
     }
-    w->lam[pos] = (sd > 0) ? best : -best;
+    qp_add(g, c, sd, viol, q, best);
     return true;
 }
 
-/* The most violated constraint outside the working set for the multipliers w->lam: returns
- * its index (nc when none exceeds QP_TOL) and its side. */
-QP_FN static unsigned qp_most_violated(const gear_gpc_t *g, const qp_ws_t *w, int *side)
+/* The optimum of working set (g->ws, g->side, g->nw) with B = t into w->mus and w->mu:
+ * mu* = B S (A_W U* - b_W). Returns whether it is >= 0 (dual feasible). */
+QP_FN static bool qp_start(gear_gpc_t *g, const gear_qm_t *t)
 {
-    unsigned cbest = g->nc;
-    qval_t vbest = (qval_t)QP_TOL;
-    for (unsigned c = 0U; c < g->nc; c++) {
-        if ((w->mask & (1U << c)) != 0U) {
-            continue;
-        }
-        const qval_t v = qp_value(g, c, w->lam);
-        const qval_t over = v - (qval_t)qp_bound(g, w, c, 1);
-        const qval_t under = (qval_t)qp_bound(g, w, c, -1) - v;
-        if (over > vbest) {
-            vbest = over;
-            cbest = c;
-            *side = 1;
-        } else if (under > vbest) {
-            vbest = under;
-            cbest = c;
-            *side = -1;
+    gear_gpc_qpws_t *w = &g->qw;
+    const unsigned nu = g->nu;
+    const unsigned nw = g->nw;
+    qv_t zp[GEAR_GPC_NU_MAX]; /* the prefix sums of U* (fixed: saturated to int32, flagged) */
+#if GEAR_FIXED_POINT
+    int64_t s = 0;
+#else
+    gear_real_t s = 0;
+#endif
+    for (unsigned i = 0U; i < nu; i++) {
+        s += w->ustar[i];
+#if GEAR_FIXED_POINT
+        zp[i] = qp_sat(w, s, INT32_MAX);
+#else
+        zp[i] = s;
+#endif
+    }
+    qv_t *r = w->tmp; /* S (A_W U* - b_W) */
+    unsigned mask = 0U;
+    for (unsigned k = 0U; k < nw; k++) {
+        const unsigned c = g->ws[k];
+        const int sd = g->side[k];
+        const qv_t z = (c < nu) ? w->ustar[c] : zp[c - nu + 1U];
+#if GEAR_FIXED_POINT
+        r[k] = qp_sgn(qp_sat(w, (int64_t)z - qp_bound(w, nu, c, sd), QP_CLAMP), sd);
+#else
+        r[k] = qp_sgn(z - qp_bound(w, nu, c, sd), sd);
+        w->mus[k] = 0;
+#endif
+        mask |= 1U << c;
+    }
+    w->mask = (uint16_t)mask;
+    qp_symv(w, t, r, w->mus, nw, (unsigned)g->b_shift + 23U - 27U);
+    bool ok = true;
+    for (unsigned k = 0U; k < nw; k++) {
+        w->mu[k] = w->mus[k];
+        ok = ok && (w->mus[k] >= 0);
+    }
+    return ok;
+}
+
+/* H[i][j] from the packed hq. */
+static GEAR_ALWAYS_INLINE qv_t qp_h(const gear_gpc_t *g, unsigned i, unsigned j)
+{
+    return (i >= j) ? g->hq[QP_ROW(i) + j] : g->hq[QP_ROW(j) + i];
+}
+
+/* The ramp-and-hold start on side sd: the moves at their du bound (row 0 at its bound b0,
+ * then +-dmax) while the running sum stays strictly inside the u bound ub, from there the u rows
+ * at ub: W = rows 0..m-1 and u rows m..nu-1, primal feasible by construction (the move at m is
+ * ub - the sum, within du_max). A_W = P is invertible with P^-1 = Q, whose column a is
+ * e_a - e_r(a) (r(a) = m for a < m, a + 1 for a >= m; the e_r(a) term absent when r(a) = nu), so
+ * B = (P H^-1 P')^-1 = Q' H Q: four entries of H per entry, no product (m = nu: B = H).
+ * Returns whether its optimum is dual feasible, i.e. it is the QP's solution. */
+QP_FN static bool qp_ramp(gear_gpc_t *g, int sd)
+{
+    gear_gpc_qpws_t *w = &g->qw;
+    const unsigned nu = g->nu;
+    const qv_t d = (sd > 0) ? w->dmax : -w->dmax;
+    const qv_t ub = (sd > 0) ? w->uhi : w->ulo;
+#if GEAR_FIXED_POINT
+    int64_t cum = (sd > 0) ? w->hi0 : w->lo0;
+#else
+    gear_real_t cum = (sd > 0) ? w->hi0 : w->lo0;
+#endif
+    unsigned m = 1U;
+    while ((m < nu) && ((sd > 0) ? (cum + d < ub) : (cum + d > ub))) {
+        cum += d;
+        m++;
+    }
+    for (unsigned k = 0U; k < nu; k++) {
+        g->ws[k] = (uint8_t)((k < m) ? k : nu - 1U + k);
+        g->side[k] = (int8_t)sd;
+    }
+    g->nw = (uint8_t)nu;
+    gear_qm_t *t = g->bq;
+    for (unsigned a = 0U; a < nu; a++) {
+        const unsigned ra = (a < m) ? m : a + 1U;
+        for (unsigned b = 0U; b <= a; b++) {
+            const unsigned rb = (b < m) ? m : b + 1U;
+#if GEAR_FIXED_POINT
+            int64_t v = qp_h(g, a, b);
+#else
+            gear_real_t v = qp_h(g, a, b);
+#endif
+            if (rb < nu) {
+                v -= qp_h(g, a, rb);
+            }
+            if (ra < nu) {
+                v -= qp_h(g, ra, b);
+                if (rb < nu) {
+                    v += qp_h(g, ra, rb);
+                }
+            }
+#if GEAR_FIXED_POINT
+            *t++ = qp_sat(w, v, QP_MCLAMP);
+#else
+            *t++ = v;
+#endif
         }
     }
-    return cbest;
+    return qp_start(g, g->bq);
 }
 
-static GEAR_ALWAYS_INLINE gear_real_t qp_r(const gear_gpc_t *g, qp_ws_t *w, unsigned c, int sd)
-{
-#if GEAR_FIXED_POINT
-    return qp_store(w, (int64_t)g->z[c] - qp_bound(g, w, c, sd));
-#else
-    return g->z[c] - qp_bound(g, w, c, sd);
-#endif
-}
-
-/* The constrained first move for U* = ustar (nu moves, the step's rows) and u_prev = g->u_prev.
- * Fills g->z (the QP's constraint values at U*: fixed build in the QP's format Q23, whose range
- * +-128 under the clamp carries the u rows' sums of up to 8 moves of +-16), solves, and returns
- * the first move (within its exact bound [lo0, hi0], or the infeasible reaction); *flags gets
- * GEAR_STEP_FLAG_QP_* / _INFEASIBLE, *changes the working-set changes. */
+/* The constrained first move for U* = ustar (nu moves in the step's format) and u_prev =
+ * g->u_prev; *flags gets GEAR_STEP_FLAG_QP_* / _INFEASIBLE, *changes the working-set changes. */
 QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_t *flags, uint16_t *changes)
 {
     const unsigned nu = g->nu;
-    qp_ws_t w;
-    w.range = false;
-    w.mask = 0U;
+    gear_gpc_qpws_t *w = &g->qw;
+    w->range = 0U;
     *changes = 0U;
 #if GEAR_FIXED_POINT
     const int64_t umax = g->u_max;
@@ -928,90 +1361,89 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
     const int64_t up = g->u_prev;
     const int64_t hi0 = ((umax - up) < dmax) ? (umax - up) : dmax;
     const int64_t lo0 = ((-umax - up) > -dmax) ? (-umax - up) : -dmax;
+    w->hi0 = (int32_t)qp_rsh(hi0, QP_SH);
+    w->lo0 = (int32_t)qp_rsh(lo0, QP_SH);
+    w->uhi = (int32_t)qp_rsh(umax - up, QP_SH); /* |u_prev| <= u_max + du_max <= 16 when used */
+    w->ulo = (int32_t)qp_rsh(-umax - up, QP_SH);
+    w->dmax = (int32_t)qp_rsh(dmax, QP_SH);
+    for (unsigned i = 0U; i < nu; i++) {
+        w->ustar[i] = (int32_t)qp_rsh(ustar[i], QP_SH);
+    }
     if (lo0 > hi0) {
         g->nw = 0U;
         *flags = GEAR_STEP_FLAG_INFEASIBLE | GEAR_STEP_FLAG_SATURATED;
         return (up > 0) ? -g->du_max : g->du_max;
     }
-    /* The unconstrained solution, when it is feasible: exactly (Q27), and the warm start is void. */
+    /* The unconstrained solution, when it is feasible: exactly (Q27); the warm start is void. */
     bool feasible = (ustar[0] <= hi0) && (ustar[0] >= lo0);
     int64_t cum = ustar[0];
     for (unsigned i = 1U; i < nu; i++) {
         cum += ustar[i];
         feasible = feasible && (ustar[i] <= dmax) && (ustar[i] >= -dmax) && (cum <= umax - up) && (cum >= -umax - up);
     }
-    w.hi0 = (int32_t)qp_rsh(hi0, QP_SH); /* the QP's format */
-    w.lo0 = (int32_t)qp_rsh(lo0, QP_SH);
-    w.uhi = (int32_t)qp_rsh(umax - up, QP_SH); /* |u_prev| <= u_max + du_max <= 16 here */
-    w.ulo = (int32_t)qp_rsh(-umax - up, QP_SH);
-    w.dmax = (int32_t)qp_rsh(dmax, QP_SH);
-    g->z[0] = (int32_t)qp_rsh(ustar[0], QP_SH);
-    cum = ustar[0];
-    for (unsigned i = 1U; i < nu; i++) {
-        cum += ustar[i]; /* |cum| <= 8 * 2^31 */
-        g->z[i] = (int32_t)qp_rsh(ustar[i], QP_SH);
-        g->z[nu - 1U + i] = qp_store(&w, qp_rsh(cum, QP_SH));
-    }
+    const int sat = (cum > -up) ? 1 : -1; /* the horizon's excess: above the u box's centre -u_prev */
 #else
     const gear_real_t up = g->u_prev;
-    const gear_real_t hi0 = ((g->u_max - up) < g->du_max) ? (g->u_max - up) : g->du_max;
-    const gear_real_t lo0 = ((-g->u_max - up) > -g->du_max) ? (-g->u_max - up) : -g->du_max;
+    const gear_real_t dmax = g->du_max;
+    const gear_real_t uhi = g->u_max - up;
+    const gear_real_t ulo = -g->u_max - up;
+    const gear_real_t hi0 = (uhi < dmax) ? uhi : dmax;
+    const gear_real_t lo0 = (ulo > -dmax) ? ulo : -dmax;
+    w->hi0 = hi0;
+    w->lo0 = lo0;
+    w->uhi = uhi;
+    w->ulo = ulo;
+    w->dmax = dmax;
     if (!(lo0 <= hi0)) {
         g->nw = 0U;
         *flags = GEAR_STEP_FLAG_INFEASIBLE | GEAR_STEP_FLAG_SATURATED;
-        return (up > (gear_real_t)0) ? -g->du_max : g->du_max;
+        return (up > (gear_real_t)0) ? -dmax : dmax;
     }
-    w.hi0 = hi0;
-    w.lo0 = lo0;
-    w.uhi = g->u_max - up;
-    w.ulo = -g->u_max - up;
-    w.dmax = g->du_max;
+    bool feasible = (ustar[0] <= hi0) && (ustar[0] >= lo0);
     gear_real_t cum = ustar[0];
-    g->z[0] = ustar[0];
+    w->ustar[0] = ustar[0];
     for (unsigned i = 1U; i < nu; i++) {
-        cum += ustar[i];
-        g->z[i] = ustar[i];
-        g->z[nu - 1U + i] = cum;
+        const gear_real_t v = ustar[i];
+        w->ustar[i] = v;
+        cum += v;
+        feasible = feasible && (v <= dmax) && (v >= -dmax) && (cum <= uhi) && (cum >= ulo);
     }
-    bool feasible = true;
-    for (unsigned c = 0U; c < g->nc; c++) {
-        feasible = feasible && (g->z[c] <= qp_bound(g, &w, c, 1)) && (g->z[c] >= qp_bound(g, &w, c, -1));
-    }
+    const int sat = (cum > -up) ? 1 : -1;
 #endif
     if (feasible) {
         g->nw = 0U;
         *flags = 0U;
         return ustar[0];
     }
-    /* Warm start: the previous working set with its factor (D is constant), r and y anew, the
-     * multipliers from zero (dual feasible). */
-    for (unsigned k = 0U; k < g->nw; k++) {
-        w.r[k] = qp_r(g, &w, g->ws[k], g->side[k]);
-        w.lam[k] = 0;
-        w.mask = (uint16_t)(w.mask | (1U << g->ws[k]));
+    bool ok = (g->nw > 0U) && (g->qage < QP_AGE_MAX) && qp_start(g, g->bq);
+    if (!ok) {
+        ok = qp_ramp(g, sat);
+        g->qage = 0U;
+        if (!ok) {
+            g->nw = 0U; /* cold */
+            w->mask = 0U;
+        }
     }
-    qp_forward(g, &w, 0U);
     const uint16_t cap = g->qp_iter_max;
     uint16_t it = 0U;
     bool capped = false;
+    bool primal_ok = false; /* w->u holds the primal of w->mu */
     for (;;) {
-        qp_backsolve(g, &w, w.y, w.lams, 0);
-#ifdef GEAR_QP_TRACE
-        GEAR_QP_TRACE(g, &w, it);
-#endif
-        unsigned blocking = g->nw;
-        for (unsigned k = 0U; k < g->nw; k++) {
-            if ((g->side[k] > 0) ? (w.lams[k] < 0) : (w.lams[k] > 0)) {
-                blocking = k;
-                break;
-            }
+        const unsigned n = g->nw;
+        unsigned neg = 0U; /* the working set's optimum's negative multipliers */
+        for (unsigned k = 0U; k < n; k++) {
+            neg |= (w->mus[k] < 0) ? (1U << k) : 0U;
         }
-        if (blocking == g->nw) {
-            for (unsigned k = 0U; k < g->nw; k++) {
-                w.lam[k] = w.lams[k];
+        if (neg == 0U) {
+            /* dual feasible: take it, look for a violated row */
+            for (unsigned k = 0U; k < n; k++) {
+                w->mu[k] = w->mus[k];
             }
+            qp_primal(g);
+            primal_ok = true;
             int sd = 1;
-            const unsigned c = qp_most_violated(g, &w, &sd);
+            qv_t viol = 0;
+            const unsigned c = qp_scan(g, &sd, &viol);
             if (c == g->nc) {
                 break; /* optimal */
             }
@@ -1020,78 +1452,76 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
                 break;
             }
             it++;
-            gear_qm_t t[GEAR_GPC_NU_MAX];
-            const gear_real_t rc = qp_r(g, &w, c, sd);
-            const unsigned pos = g->nw;
-            if (qp_append(g, &w, c, sd, rc, t)) {
-                w.lam[pos] = 0;
-            } else if (!qp_dependent(g, &w, c, sd, rc, t)) {
-                capped = true;
-                break;
+            const qv_t q = qp_beta(g, c, sd);
+            if (qp_indep(g, c, q)) {
+                qp_add(g, c, sd, viol, q, 0);
+            } else {
+                if (it >= cap) {
+                    capped = true;
+                    break;
+                }
+                it++; /* a drop and an add */
+                if (!qp_dependent(g, c, sd, viol)) {
+                    capped = true;
+                    break;
+                }
             }
+            primal_ok = false;
         } else {
             if (it >= cap) {
                 capped = true;
                 break;
             }
             it++;
-            /* step from lam towards lams until the first multiplier of the wrong sign is zero */
-            unsigned jb = blocking;
+            /* step from mu towards mus until the first negative one is zero: mu_k / (mu_k - mus_k) */
+            qv_t den[GEAR_GPC_NU_MAX];
+            for (unsigned k = 0U; k < n; k++) {
 #if GEAR_FIXED_POINT
-            int32_t amin = (int32_t)1 << 30; /* alpha in Q30 */
+                den[k] = qp_sat(w, (int64_t)w->mu[k] - w->mus[k], INT32_MAX); /* > 0 where mus_k < 0 <= mu_k */
 #else
-            gear_real_t amin = (gear_real_t)1;
-#endif
-            for (unsigned k = 0U; k < g->nw; k++) {
-                const bool wrong = (g->side[k] > 0) ? (w.lams[k] < 0) : (w.lams[k] > 0);
-                if (!wrong) {
-                    continue;
-                }
-#if GEAR_FIXED_POINT
-                const int64_t num = (w.lam[k] >= 0) ? w.lam[k] : -(int64_t)w.lam[k];
-                const int64_t den = num + ((w.lams[k] >= 0) ? w.lams[k] : -(int64_t)w.lams[k]);
-                const int32_t a = (int32_t)(((uint64_t)num << 30) / (uint64_t)den); /* < 2^30: num < den */
-#else
-                const gear_real_t num = (w.lam[k] >= 0) ? w.lam[k] : -w.lam[k];
-                const gear_real_t den = num + ((w.lams[k] >= 0) ? w.lams[k] : -w.lams[k]);
-                const gear_real_t a = num / den;
-#endif
-                if (a < amin) {
-                    amin = a;
-                    jb = k;
-                }
-            }
-            for (unsigned k = 0U; k < g->nw; k++) {
-#if GEAR_FIXED_POINT
-                const int64_t step = qp_mul(amin, w.lams[k]) - qp_mul(amin, w.lam[k]); /* < 2^61 */
-                w.lam[k] = qp_store(&w, (int64_t)w.lam[k] + qp_rsh(step, 30));
-#else
-                w.lam[k] = GEAR_FMA(amin, w.lams[k] - w.lam[k], w.lam[k]);
+                den[k] = w->mu[k] - w->mus[k];
 #endif
             }
-            qp_remove(g, &w, jb);
+            qv_t alpha = 0;
+#if GEAR_FIXED_POINT
+            const unsigned jb = qp_ratio_test(w, w->mu, den, neg, n, &alpha, 30U); /* Q30, < 1 */
+            for (unsigned k = 0U; k < n; k++) {
+                w->mu[k] = qp_fms(w, w->mu[k], alpha, den[k], 30U, QP_CLAMP);
+            }
+#else
+            const unsigned jb = qp_ratio_test(w, w->mu, den, neg, n, &alpha, 0U);
+            for (unsigned k = 0U; k < n; k++) {
+                w->mu[k] = GEAR_FMA(-alpha, den[k], w->mu[k]);
+            }
+#endif
+            w->mu[jb] = 0;
+            qp_drop(g, jb);
+            primal_ok = false;
         }
     }
     *changes = it;
-    /* The first move: its exact bound when row 0 is in the working set, else a_0'U. */
+    if (!primal_ok) {
+        qp_primal(g);
+    }
+    /* The first move: its exact bound when row 0 is in the working set, else U_0 clipped. */
     gear_real_t du;
-    if ((w.mask & 1U) != 0U) {
+    if ((w->mask & 1U) != 0U) {
         unsigned k0 = 0U;
         while (g->ws[k0] != 0U) {
             k0++;
         }
         du = (gear_real_t)((g->side[k0] > 0) ? hi0 : lo0);
     } else {
-        const qval_t v0 = qp_value(g, 0U, w.lam);
 #if GEAR_FIXED_POINT
-        const int64_t v27 = v0 * ((int64_t)1 << QP_SH); /* |v0| < 2^40: no overflow */
+        const int64_t v27 = (int64_t)w->u[0] * ((int64_t)1 << QP_SH);
         du = (int32_t)((v27 > hi0) ? hi0 : ((v27 < lo0) ? lo0 : v27));
 #else
+        const gear_real_t v0 = w->u[0];
         du = (v0 > hi0) ? hi0 : ((v0 < lo0) ? lo0 : v0);
         du = (du >= lo0) ? du : lo0; /* NaN-safe */
 #endif
     }
-    capped = capped || w.range;
+    capped = capped || (w->range != 0U);
     *flags = (uint16_t)((capped ? GEAR_STEP_FLAG_QP_CAPPED : 0U) | ((g->nw > 0U) ? GEAR_STEP_FLAG_QP_ACTIVE : 0U));
     return du;
 }
@@ -1149,9 +1579,9 @@ int gear_gpc_qp_last(const gear_gpc_t *g, gear_gpc_qp_t *q)
     q->u_prev = up;
     for (unsigned i = 0U; i < nu; i++) {
 #if GEAR_FIXED_POINT
-        q->ustar[i] = (double)g->z[i] / (double)((int64_t)1 << (GEAR_Q_SIG - QP_SH)); /* Q23 */
+        q->ustar[i] = (double)g->qw.ustar[i] / (double)((int64_t)1 << QP_VQ);
 #else
-        q->ustar[i] = gear_num_to_double(g->z[i]);
+        q->ustar[i] = gear_num_to_double(g->qw.ustar[i]);
 #endif
     }
     for (unsigned c = 0U; c < g->nc; c++) {
@@ -1171,6 +1601,15 @@ int gear_gpc_qp_last(const gear_gpc_t *g, gear_gpc_qp_t *q)
     }
     q->infeasible = (uint8_t)((q->lo[0] > q->hi[0]) ? 1U : 0U);
     return 0;
+}
+
+int gear_gpc_qp_path(gear_gpc_t *g, int general)
+{
+    if (g == NULL) {
+        return -GEAR_EINVAL;
+    }
+    g->qp_general = (uint8_t)((general != 0) ? 1U : 0U);
+    return (GEAR_GPC_QP_FAST_NU > 0) && (g->nu == GEAR_GPC_QP_FAST_NU) && (g->qp_general == 0U) ? 1 : 0;
 }
 
 gear_real_t gear_gpc_qp_solve(gear_gpc_t *g, const gear_real_t *ustar, gear_real_t u_prev, uint16_t *flags,

@@ -27,12 +27,16 @@
  * two-sided bound [max(-du_max, -u_max - u_prev), min(du_max, u_max - u_prev)]: 2*Nu - 1 rows.
  * Solver: a dual active-set method (Goldfarb-Idnani, in the form of DAQP: Arnstrom, Bemporad and
  * Axehill 2022) on the dual Hessian D = A H^-1 A', which is constant: init forms it once, a step
- * only moves the bounds (with u_prev) and U*. The step starts from the previous step's working
- * set (its LDL' factor is kept, so the warm start costs one forward and one back substitution),
- * adds the most violated constraint or drops a blocking one, and updates the LDL' factor of
- * D_WW by one row per change (O(Nu^2)); a constraint that is linearly dependent on the working
- * set (normalised pivot below 2^-10) is taken in by the dual step that drops a blocking one.
- * At most qp_iter_max working-set changes per step. Results:
+ * only moves the bounds (with u_prev) and U*. The solver keeps B = (D_WW)^-1 of the working set
+ * W explicitly (packed, in the controller) and changes it by one rank-1 update per working-set
+ * change (O(Nu^2), no factor re-formed), with the working set's optimum alongside; the primal
+ * is formed from the multipliers only where a scan for the most violated row needs it (the rows
+ * are unit vectors and prefix sums: one entry or one running sum per row). Start: the previous
+ * step's working set when its optimum is dual feasible, else the ramp-and-hold set (every move
+ * at its du bound towards the horizon's excess until the u bound is reached, then the u rows at
+ * it; its B follows from H by additions), else cold. A constraint that is linearly dependent
+ * on the working set (normalised pivot below 2^-10) is taken in by the dual step that drops a
+ * blocking one. At most qp_iter_max working-set changes per step. Results:
  *   - finished within the cap: the first move is the exact optimum (to the build's rounding;
  *     tests/test_core_qp_oracle.py: within 1e-5 of quadprog and DAQP);
  *   - capped (GEAR_FLAG_QP_CAPPED): the first move of the last iterate, clipped to its bound, so
@@ -41,7 +45,8 @@
  *     engage above u_max or a tightened u_max): the move is du_max towards the u box,
  *     GEAR_FLAG_INFEASIBLE (and GEAR_FLAG_SATURATED) are set and the warm start is cleared.
  * The unconstrained solution is checked first and returned exactly when it is feasible. Nothing
- * persists from step to step but the working set (indices, sides, LDL' factor of the constant D):
+ * persists from step to step but the working set (indices, sides, its B, and the count of B's
+ * updates, which forces a fresh start after 48 of them so that B's rounding cannot accumulate):
  * no multiplier or sum can grow over time. Validated range: lambda >= 1e-3 (the smallest
  * normalised pivot of any independent working set is then >= 8e-3, 8x the dependence threshold,
  * for the default model; checked by enumeration in the tests); init refuses smaller lambda with
@@ -115,6 +120,20 @@ typedef int32_t gear_qm_t; /* a QP matrix entry: mantissa, value = m * 2^-shift 
 typedef gear_real_t gear_qm_t;
 #endif
 
+/* The QP solve's vectors (gear_gpc.c), kept in the controller instead of on the stack. Fixed
+ * build: bounds, U* and U in Q23, multipliers and beta in Q27. */
+typedef struct {
+    gear_real_t lo0, hi0, ulo, uhi, dmax; /* bounds: row 0, u rows, du rows (+-dmax) */
+    gear_real_t ustar[GEAR_GPC_NU_MAX];   /* the last QP's U* */
+    gear_real_t u[GEAR_GPC_NU_MAX];       /* the primal iterate */
+    gear_real_t mu[GEAR_GPC_NU_MAX];      /* the multipliers (>= 0: oriented by side), ws order */
+    gear_real_t mus[GEAR_GPC_NU_MAX];     /* the working set's own optimum */
+    gear_real_t beta[GEAR_GPC_NU_MAX];    /* B S D_Wc s_c of the constraint c being added */
+    gear_real_t tmp[GEAR_GPC_NU_MAX];     /* the kernels' scratch vector */
+    uint16_t mask;                        /* working-set membership */
+    uint8_t range;                        /* fixed: a value was clamped (the result is not exact) */
+} gear_gpc_qpws_t;
+
 typedef struct {
     /* Field order: what the unconstrained step reads comes first, so that on Cortex-M every
      * access is one load with an immediate offset (VLDR reaches 1020 bytes). */
@@ -137,20 +156,18 @@ typedef struct {
     /* ---- constrained QP (nc > 0) ---- */
     uint16_t qp_iter_max;
     uint16_t qp_flags, qp_iterations; /* the last constrained step's result */
-    uint8_t d_shift, l_shift;         /* fixed: formats of dq and l (value = m * 2^-shift) */
+    uint8_t d_shift, b_shift;         /* fixed: formats of dq and bq (value = m * 2^-shift) */
     uint8_t nw;                       /* working set size (warm start), <= nu */
-    uint8_t ws[GEAR_GPC_NU_MAX];      /* working set: constraint indices, in factor order */
+    uint8_t qage;                     /* updates of bq since it was built from an empty set */
+    uint8_t qp_general;               /* test hook: 1 = always the general solve (gear_gpc_qp_path) */
+    uint8_t ws[GEAR_GPC_NU_MAX];      /* working set: constraint indices (any order) */
     int8_t side[GEAR_GPC_NU_MAX];     /* +1: at the upper bound, -1: at the lower */
-    gear_qm_t dq[GEAR_GPC_NC_MAX][GEAR_GPC_NC_MAX]; /* dual Hessian D = A H^-1 A' */
-    gear_qm_t dthr[GEAR_GPC_NC_MAX];                /* 2^-10 D_cc: the dependence threshold */
-    gear_qm_t l[GEAR_GPC_NU_MAX][GEAR_GPC_NU_MAX];  /* unit lower factor of D_WW = L diag(d) L' */
-#if GEAR_FIXED_POINT
-    int32_t inv_d_m[GEAR_GPC_NU_MAX]; /* 1/d_k = inv_d_m * 2^-inv_d_sh, inv_d_m in [2^30, 2^31) */
-    uint8_t inv_d_sh[GEAR_GPC_NU_MAX];
-#else
-    gear_real_t inv_d[GEAR_GPC_NU_MAX];
-#endif
-    gear_real_t z[GEAR_GPC_NC_MAX]; /* the last QP's constraint values at U* (z[0..nu-1] = U*) */
+    gear_qm_t dq[GEAR_GPC_NC_MAX][GEAR_GPC_NC_MAX]; /* dual Hessian D = A H^-1 A' (constant) */
+    gear_qm_t bq[GEAR_GPC_NU_MAX * (GEAR_GPC_NU_MAX + 1) / 2]; /* B = (D_WW)^-1 in ws order, packed
+                                                                 lower triangle (row a at a(a+1)/2) */
+    gear_qm_t hq[GEAR_GPC_NU_MAX * (GEAR_GPC_NU_MAX + 1) / 2]; /* H = G'G + lambda I, packed: B of
+                                                                 the rows 0..nu-1 (constant) */
+    gear_gpc_qpws_t qw;                             /* the solve's workspace (not on the stack) */
 } gear_gpc_t;
 
 /* The QP of the last constrained step in double, for tests and benchmarks (host helper):
@@ -220,6 +237,11 @@ gear_real_t gear_gpc_qp_solve(gear_gpc_t *g, const gear_real_t *ustar, gear_real
  * working set before each instance, else each starts from the previous one's. Writes the first
  * moves du[n], and when non-NULL flags[n], iterations[n], the QP as the core held it:
  * ustar_core[n x nu], lo[n x nc], hi[n x nc]. Returns 0 or -GEAR_EINVAL. */
+/* gear_gpc_qp_path: general != 0 makes g's solves take the general code path instead of the one
+ *   specialised for nu = GEAR_GPC_QP_FAST_NU (gear_gpc.c; the same source and, in the fixed build,
+ *   the same bits: for tests); returns 1 when g's solves now take the specialised path, 0 when not,
+ *   -GEAR_EINVAL for NULL. Init clears the choice, reset keeps it. */
+int gear_gpc_qp_path(gear_gpc_t *g, int general);
 int gear_gpc_qp_solve_batch(gear_gpc_t *g, unsigned n, const double *ustar, const double *u_prev, int warm,
                             double *du, uint16_t *flags, uint16_t *iterations, double *ustar_core, double *lo,
                             double *hi);

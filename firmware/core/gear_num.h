@@ -186,8 +186,29 @@ static inline int64_t gear_mul64(int32_t a, int32_t b)
     hi += (m2 >> 16) + (int32_t)(lo < t);
     return (int64_t)(((uint64_t)(uint32_t)hi << 32) | lo);
 }
+
+/* The exact 32 x 32 -> 64-bit unsigned product, the same way. */
+static inline uint64_t gear_umul64(uint32_t a, uint32_t b)
+{
+    const uint32_t al = a & 0xFFFFU;
+    const uint32_t bl = b & 0xFFFFU;
+    const uint32_t ah = a >> 16;
+    const uint32_t bh = b >> 16;
+    const uint32_t m1 = ah * bl;
+    const uint32_t m2 = al * bh;
+    uint32_t lo = al * bl;
+    uint32_t hi = ah * bh;
+    uint32_t t = m1 << 16;
+    lo += t;
+    hi += (m1 >> 16) + (uint32_t)(lo < t);
+    t = m2 << 16;
+    lo += t;
+    hi += (m2 >> 16) + (uint32_t)(lo < t);
+    return ((uint64_t)hi << 32) | lo;
+}
 #else
 static inline int64_t gear_mul64(int32_t a, int32_t b) { return (int64_t)a * (int64_t)b; }
+static inline uint64_t gear_umul64(uint32_t a, uint32_t b) { return (uint64_t)a * (uint64_t)b; }
 #endif
 
 /* (a * b) / 2^sh, rounded and saturated: a product of two Q numbers back to a Q format. */
