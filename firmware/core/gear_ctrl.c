@@ -17,6 +17,8 @@ GEAR_SIZE_FN void gear_ctrl_default_cfg(gear_ctrl_cfg_t *cfg)
     gear_smc_default_cfg(&cfg->smc);
 }
 
+static void ctrl_update_path(gear_ctrl_t *c);
+
 static bool ctrl_mode_ok(gear_mode_t mode)
 {
     switch (mode) {
@@ -49,6 +51,7 @@ GEAR_SIZE_FN int gear_ctrl_init(gear_ctrl_t *c, const gear_ctrl_cfg_t *cfg)
     c->mode = cfg->mode;
     c->u_last_good = 0;
     c->fault_count = 0U;
+    ctrl_update_path(c);
     return 0;
 }
 
@@ -61,6 +64,7 @@ GEAR_SIZE_FN int gear_ctrl_set_mode(gear_ctrl_t *c, gear_mode_t mode)
         gear_gpc_reset(&c->gpc);
         gear_smc_reset(&c->smc);
         c->mode = mode;
+        ctrl_update_path(c);
     }
     return 0;
 }
@@ -73,6 +77,7 @@ void gear_ctrl_reset(gear_ctrl_t *c)
     gear_gpc_reset(&c->gpc);
     gear_smc_reset(&c->smc);
     c->u_last_good = 0;
+    ctrl_update_path(c);
 }
 
 GEAR_SIZE_FN int gear_ctrl_cfg_check(const gear_ctrl_cfg_t *cfg, gear_cfg_issue_t *issue)
@@ -103,12 +108,21 @@ _Static_assert((GEAR_STEP_FLAG_SATURATED == GEAR_FLAG_SATURATED) && (GEAR_STEP_F
                    (GEAR_STEP_FLAG_INFEASIBLE == GEAR_FLAG_INFEASIBLE),
                "gear_step_inl.h's flags must be gear_ctrl.h's");
 
-/* The specialised step paths are inlined into gear_ctrl_step on every target (on ARMv6-M too:
- * with the inline 32x32 -> 64 multiply of gear_num.h they are short). -DGEAR_CTRL_INLINE_STEPS=0
- * sends every GPC and SMC step through the general functions instead. */
-#ifndef GEAR_CTRL_INLINE_STEPS
-#define GEAR_CTRL_INLINE_STEPS 1
-#endif
+/* The step's path, one byte read first by gear_ctrl_step: the two laws that are a few
+ * multiply-adds run inline without a call (and, on Cortex-M, without a stack frame); everything
+ * else is one tail call. Kept by every writer of mode and of the GPC's primed/fast state. */
+enum { CTRL_PATH_OTHER = 0, CTRL_PATH_GPC_FAST = 1, CTRL_PATH_SMC_SAT = 2 };
+
+static void ctrl_update_path(gear_ctrl_t *c)
+{
+    uint8_t p = CTRL_PATH_OTHER;
+    if ((c->mode == GEAR_MODE_GPC) && (c->gpc.fast != 0U)) {
+        p = CTRL_PATH_GPC_FAST;
+    } else if ((c->mode == GEAR_MODE_SMC) && (c->smc.law == GEAR_SMC_SAT)) {
+        p = CTRL_PATH_SMC_SAT;
+    }
+    c->path = p;
+}
 
 /* The rejected-input path (float: a non-finite result), out of line: the good path does not pay
  * for its registers. Nothing of the controller's memory has been written. */
@@ -123,114 +137,137 @@ GEAR_COLD GEAR_SIZE_FN static int ctrl_reject(gear_ctrl_t *c, gear_ctrl_out_t *o
     return -GEAR_ENONFINITE;
 }
 
-/* The general GPC step (first step after a reset, constrained, longer models), out of line and
- * tail-called: the fast GPC path and the SMC path then make no call and need no stack frame. */
-GEAR_SIZE_FN GEAR_NOINLINE static int ctrl_step_gpc_general(gear_ctrl_t *c, const gear_ctrl_in_t *in, gear_ctrl_out_t *out)
+/* out and the held output for an accepted step. */
+static GEAR_ALWAYS_INLINE int ctrl_accept(gear_ctrl_t *c, gear_ctrl_out_t *out, gear_real_t u, unsigned flags,
+                                          unsigned iterations)
 {
-    uint16_t flags = 0U;
-    uint16_t iterations = 0U;
-    gear_real_t du_unc;
-    const gear_real_t u = gpc_step_inl(&c->gpc, in->x, in->y, in->w, in->u_applied, &flags, &iterations, &du_unc);
-    if ((flags & GEAR_STEP_FLAG_FAULT) != 0U) {
-        return ctrl_reject(c, out);
-    }
     out->u = u;
-    out->flags = flags;
-    out->iterations = iterations;
+    out->flags = (uint16_t)flags;
+    out->iterations = (uint16_t)iterations;
     c->u_last_good = u;
     return 0;
 }
 
-/* The cold end of a fast path: the result uu failed the range test |uu| <= u_max. Float: a
- * non-finite uu is rejected; otherwise (both builds) it is clamped and flagged. Returns true
- * when *u holds the clamped value (the caller commits its state). */
-GEAR_COLD GEAR_SIZE_FN static int ctrl_cold(gear_ctrl_t *c, gear_ctrl_out_t *out, gear_real_t uu, gear_real_t lim)
+/* Every step that is not an inline one: the GPC's general step (first step after a reset,
+ * constrained, longer models), the SMC's other switching laws, OFF. */
+GEAR_SIZE_FN GEAR_PATH_FN static int ctrl_step_other(gear_ctrl_t *c, const gear_ctrl_in_t *in, gear_ctrl_out_t *out)
 {
-    if (gear_nonfinite(uu)) {
-        return ctrl_reject(c, out);
-    }
-    const gear_real_t u = gpc_clamp(uu, lim);
-    out->u = u;
-    out->flags = (uint16_t)GEAR_FLAG_SATURATED;
-    out->iterations = 0U;
-    c->u_last_good = u;
-    return 0;
-}
-
-#if GEAR_CTRL_INLINE_STEPS
-/* The fast GPC path beyond its limit: clamp (or reject), then commit the history. */
-GEAR_COLD GEAR_SIZE_FN static int ctrl_gpc_cold(gear_ctrl_t *c, const gear_ctrl_in_t *in, gear_ctrl_out_t *out, gear_real_t uu,
-                                   gear_real_t dy)
-{
-    gear_gpc_t *g = &c->gpc;
-    const int rc = ctrl_cold(c, out, uu, g->u_max);
-    if (rc == 0) {
-        g->dyh[0] = dy;
-        g->y_prev = in->y;
-        g->u_prev = in->u_applied;
-    }
-    return rc;
-}
-#endif
-
-GEAR_SIZE_FN int gear_ctrl_step(gear_ctrl_t *c, const gear_ctrl_in_t *in, gear_ctrl_out_t *out)
-{
-    GEAR_ASSERT((c != NULL) && (in != NULL) && (out != NULL));
     if (c->mode == GEAR_MODE_GPC) {
-#if GEAR_CTRL_INLINE_STEPS
-        gear_gpc_t *g = &c->gpc;
-        if (g->fast == 0U) {
-            return ctrl_step_gpc_general(c, in, out);
+        uint16_t flags = 0U;
+        uint16_t iterations = 0U;
+        gear_real_t du_unc;
+        const gear_real_t u =
+            gpc_step_inl(&c->gpc, in->x, in->y, in->w, in->u_applied, &flags, &iterations, &du_unc);
+        if ((flags & GEAR_STEP_FLAG_FAULT) != 0U) {
+            return ctrl_reject(c, out);
         }
-        const gear_real_t ua = in->u_applied;
-        gear_real_t dy;
-        const gear_real_t du = gpc_fast_du(g, in->x, in->y, in->w, ua, &dy);
-#if GEAR_FIXED_POINT
-        const gear_real_t uu = gear_add_sat(ua, du);
-#else
-        const gear_real_t uu = ua + du;
-#endif
-        if (!gear_in_range(uu, g->u_max)) {
-            return ctrl_gpc_cold(c, in, out, uu, dy);
-        }
-        g->dyh[0] = dy;
-        g->y_prev = in->y;
-        g->u_prev = ua;
-        out->u = uu;
-        out->flags = 0U;
-        out->iterations = 0U;
-        c->u_last_good = uu;
-        return 0;
-#else
-        return ctrl_step_gpc_general(c, in, out);
-#endif
+        ctrl_update_path(c); /* the first step after a reset primes the GPC */
+        return ctrl_accept(c, out, u, flags, iterations);
     }
-    gear_real_t u = 0;
     if (c->mode == GEAR_MODE_SMC) {
-#if GEAR_CTRL_INLINE_STEPS
-        u = smc_u_inl(&c->smc, in->x, in->y);
-        if (!gear_in_range(u, c->smc.u_max)) {
-            return ctrl_cold(c, out, u, c->smc.u_max);
-        }
-#else
         uint8_t sat = 0U;
-        u = gear_smc_step(&c->smc, in->x, in->y, &sat);
+        const gear_real_t u = gear_smc_step(&c->smc, in->x, in->y, &sat);
         if (gear_nonfinite(u)) {
             return ctrl_reject(c, out);
         }
-        out->u = u;
-        out->flags = (uint16_t)((sat != 0U) ? GEAR_FLAG_SATURATED : 0U);
-        out->iterations = 0U;
-        c->u_last_good = u;
-        return 0;
-#endif
+        return ctrl_accept(c, out, u, (sat != 0U) ? GEAR_FLAG_SATURATED : 0U, 0U);
     }
-    /* GEAR_MODE_SMC within its limit, or GEAR_MODE_OFF (u = 0) */
-    out->u = u;
-    out->flags = 0U;
-    out->iterations = 0U;
-    c->u_last_good = u;
-    return 0;
+    return ctrl_accept(c, out, 0, 0U, 0U); /* GEAR_MODE_OFF */
+}
+
+/* The cold end of the GPC's fast step: its u failed the range test. Float: a non-finite u is
+ * rejected; otherwise (both builds) u is clamped, flagged, and the history committed. Four
+ * arguments (dy is formed again here), so that the fast step tail-calls it without a frame. */
+GEAR_COLD GEAR_SIZE_FN static int ctrl_gpc_cold(gear_ctrl_t *c, const gear_ctrl_in_t *in, gear_ctrl_out_t *out,
+                                                 gear_real_t uu)
+{
+    gear_gpc_t *g = &c->gpc;
+#if GEAR_FIXED_POINT
+    const gear_real_t u = (uu < 0) ? -g->u_max : g->u_max; /* uu: the accumulator's sign */
+    g->dyh[0] = gear_sub_sat(in->y, g->y_prev);
+#else
+    if (gear_nonfinite(uu)) {
+        return ctrl_reject(c, out);
+    }
+    const gear_real_t u = gpc_clamp(uu, g->u_max);
+    g->dyh[0] = in->y - g->y_prev;
+#endif
+    g->y_prev = in->y;
+    g->u_prev = in->u_applied;
+    return ctrl_accept(c, out, u, GEAR_FLAG_SATURATED, 0U);
+}
+
+/* The cold end of the inline SMC step: clamp (float: or reject a non-finite u). */
+GEAR_COLD GEAR_SIZE_FN static int ctrl_smc_cold(gear_ctrl_t *c, gear_ctrl_out_t *out, gear_real_t uu)
+{
+#if GEAR_FIXED_POINT
+    const gear_real_t u = (uu < 0) ? -c->smc.u_max : c->smc.u_max; /* uu: the accumulator's sign */
+#else
+    if (gear_nonfinite(uu)) {
+        return ctrl_reject(c, out);
+    }
+    const gear_real_t u = gpc_clamp(uu, c->smc.u_max);
+#endif
+    return ctrl_accept(c, out, u, GEAR_FLAG_SATURATED, 0U);
+}
+
+/* The SMC with the saturation law: a function of its own, tail-called, so that GCC keeps it
+ * free of a stack frame. */
+GEAR_PATH_FN static int ctrl_step_smc_sat(gear_ctrl_t *c, const gear_ctrl_in_t *in, gear_ctrl_out_t *out)
+{
+#if GEAR_FIXED_POINT
+    const int64_t acc = smc_acc_inl(&c->smc, in->x, in->y, true);
+    if (!smc_in_range(&c->smc, acc)) {
+        return ctrl_smc_cold(c, out, (acc < 0) ? -1 : 1);
+    }
+    return ctrl_accept(c, out, (int32_t)(acc >> GEAR_Q_SIG) - c->smc.u_max, 0U, 0U);
+#else
+    const gear_real_t u = smc_u_inl(&c->smc, in->x, in->y, true);
+    if (!gear_in_range(u, c->smc.u_max)) {
+        return ctrl_smc_cold(c, out, u);
+    }
+    return ctrl_accept(c, out, u, 0U, 0U);
+#endif
+}
+
+/* The GPC's fast step (g->fast): compiled for speed on every target (the Cortex-M0 too,
+ * where the rest of the core is compiled for size). A function of its own, tail-called, so that
+ * GCC keeps it free of a stack frame. */
+GEAR_PATH_FN static int ctrl_step_gpc_fast(gear_ctrl_t *c, const gear_ctrl_in_t *in, gear_ctrl_out_t *out)
+{
+    gear_gpc_t *g = &c->gpc;
+    const gear_real_t ua = in->u_applied;
+    gear_real_t dy;
+#if GEAR_FIXED_POINT
+    const int64_t acc = gpc_fast_acc(g, in->x, in->y, in->w, ua, &dy);
+    if (!gpc_fast_in_range(g, acc)) {
+        return ctrl_gpc_cold(c, in, out, (acc < 0) ? -1 : 1);
+    }
+    const gear_real_t u = gpc_fast_u(g, acc);
+#else
+    const gear_real_t u = ua + gpc_fast_du(g, in->x, in->y, in->w, ua, &dy);
+    if (!gear_in_range(u, g->u_max)) {
+        return ctrl_gpc_cold(c, in, out, u);
+    }
+#endif
+    g->dyh[0] = dy;
+    g->y_prev = in->y;
+    g->u_prev = ua;
+    return ctrl_accept(c, out, u, 0U, 0U);
+}
+
+/* The step: one byte selects the path, one tail call takes it. */
+int gear_ctrl_step(gear_ctrl_t *c, const gear_ctrl_in_t *in, gear_ctrl_out_t *out)
+{
+    GEAR_ASSERT((c != NULL) && (in != NULL) && (out != NULL));
+    const unsigned path = c->path;
+    if (GEAR_LIKELY(path == CTRL_PATH_GPC_FAST)) {
+        return ctrl_step_gpc_fast(c, in, out);
+    }
+    if (path == CTRL_PATH_SMC_SAT) {
+        return ctrl_step_smc_sat(c, in, out);
+    }
+    return ctrl_step_other(c, in, out);
 }
 
 /* Memory vector: see gear_ctrl.h. */
@@ -277,6 +314,7 @@ GEAR_SIZE_FN int gear_ctrl_memory_set(gear_ctrl_t *c, const double *v, unsigned 
     c->u_last_good = gear_num_from_double(v[k++]);
     g->primed = (v[k++] > 0.5) ? 1U : 0U;
     gpc_update_fast(g);
+    ctrl_update_path(c);
     g->y_prev = gear_num_from_double(v[k++]);
     g->u_prev = gear_num_from_double(v[k++]);
     for (unsigned j = 0U; j + 1U < g->na; j++) {

@@ -57,6 +57,7 @@ typedef struct {
 typedef struct {
     /* Field order: the step's scalars and the small SMC first, so that on Cortex-M every access
      * of a step is one load with an immediate offset. */
+    uint8_t path;       /* internal: the step's path (gear_ctrl.c), kept with mode and the GPC */
     gear_mode_t mode;
     gear_real_t u_last_good;  /* held on a rejected input */
     uint32_t fault_count;     /* rejected inputs; only increases (reset keeps it) */

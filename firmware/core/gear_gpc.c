@@ -583,6 +583,12 @@ GPC_INIT_FN int gear_gpc_init(gear_gpc_t *g, const gear_gpc_cfg_t *cfg)
     }
 #if GEAR_FIXED_POINT
     g->shift0 = g->shift[0];
+    if ((g->shift0 >= 1U) && (g->shift0 <= 28U)) { /* the fast step (gear_gpc_t.fast_bias) */
+        const unsigned sh = g->shift0;
+        g->fast_mua = (int32_t)1 << sh;
+        g->fast_bias = ((int64_t)1 << (sh - 1U)) + ((int64_t)g->u_max << sh);
+        g->fast_lim = (uint64_t)(2U * (uint32_t)g->u_max + 1U) << sh; /* u_max <= 2^30: < 2^60 */
+    }
     g->d_shift = (uint8_t)gpc_prep.d_shift;
     g->b_shift = (uint8_t)gpc_prep.b_shift;
 #endif
@@ -1366,7 +1372,16 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
     w->uhi = (int32_t)qp_rsh(umax - up, QP_SH); /* |u_prev| <= u_max + du_max <= 16 when used */
     w->ulo = (int32_t)qp_rsh(-umax - up, QP_SH);
     w->dmax = (int32_t)qp_rsh(dmax, QP_SH);
-    for (unsigned i = 0U; i < nu; i++) {
+    /* The unconstrained solution, when it is feasible: exactly (Q27); the warm start is void. */
+    const int32_t du0 = ustar[0];
+    bool feasible = (du0 <= hi0) && (du0 >= lo0);
+    int64_t cum = du0;
+    for (unsigned i = 1U; i < nu; i++) {
+        cum += ustar[i];
+        feasible = feasible && (ustar[i] <= dmax) && (ustar[i] >= -dmax) && (cum <= umax - up) && (cum >= -umax - up);
+    }
+    const int sat = (cum > -up) ? 1 : -1; /* the horizon's excess: above the u box's centre -u_prev */
+    for (unsigned i = 0U; i < nu; i++) { /* to the QP's format (ustar may be w->ustar) */
         w->ustar[i] = (int32_t)qp_rsh(ustar[i], QP_SH);
     }
     if (lo0 > hi0) {
@@ -1374,15 +1389,8 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
         *flags = GEAR_STEP_FLAG_INFEASIBLE | GEAR_STEP_FLAG_SATURATED;
         return (up > 0) ? -g->du_max : g->du_max;
     }
-    /* The unconstrained solution, when it is feasible: exactly (Q27); the warm start is void. */
-    bool feasible = (ustar[0] <= hi0) && (ustar[0] >= lo0);
-    int64_t cum = ustar[0];
-    for (unsigned i = 1U; i < nu; i++) {
-        cum += ustar[i];
-        feasible = feasible && (ustar[i] <= dmax) && (ustar[i] >= -dmax) && (cum <= umax - up) && (cum >= -umax - up);
-    }
-    const int sat = (cum > -up) ? 1 : -1; /* the horizon's excess: above the u box's centre -u_prev */
 #else
+    const gear_real_t du0 = ustar[0];
     const gear_real_t up = g->u_prev;
     const gear_real_t dmax = g->du_max;
     const gear_real_t uhi = g->u_max - up;
@@ -1413,7 +1421,7 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
     if (feasible) {
         g->nw = 0U;
         *flags = 0U;
-        return ustar[0];
+        return du0;
     }
     bool ok = (g->nw > 0U) && (g->qage < QP_AGE_MAX) && qp_start(g, g->bq);
     if (!ok) {
@@ -1529,7 +1537,7 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
 QP_FN gear_real_t gear_gpc_step_qp_(gear_gpc_t *g, gear_real_t du_unc, const gear_real_t *sig, unsigned n,
                               gear_real_t u_applied)
 {
-    gear_real_t ustar[GEAR_GPC_NU_MAX];
+    gear_real_t *ustar = g->qw.ustar; /* the moves in the step's format; gpc_qp converts in place */
     ustar[0] = du_unc;
     for (unsigned i = 1U; i < g->nrows; i++) {
         ustar[i] = gpc_row(g, i, sig, n);

@@ -120,39 +120,56 @@ typedef int32_t gear_qm_t; /* a QP matrix entry: mantissa, value = m * 2^-shift 
 typedef gear_real_t gear_qm_t;
 #endif
 
-/* The QP solve's vectors (gear_gpc.c), kept in the controller instead of on the stack. Fixed
- * build: bounds, U* and U in Q23, multipliers and beta in Q27. */
+/* The step's vectors, kept in the controller instead of on the stack (gear_ctrl_step's stack
+ * is bounded, ./gear size). The law's signals are dead once the moves U* are formed, and the
+ * QP's vectors live only within one solve, so the two share their storage. Fixed build:
+ * bounds, U* and U in Q23, multipliers and beta in Q27. */
 typedef struct {
     gear_real_t lo0, hi0, ulo, uhi, dmax; /* bounds: row 0, u rows, du rows (+-dmax) */
     gear_real_t ustar[GEAR_GPC_NU_MAX];   /* the last QP's U* */
-    gear_real_t u[GEAR_GPC_NU_MAX];       /* the primal iterate */
-    gear_real_t mu[GEAR_GPC_NU_MAX];      /* the multipliers (>= 0: oriented by side), ws order */
-    gear_real_t mus[GEAR_GPC_NU_MAX];     /* the working set's own optimum */
-    gear_real_t beta[GEAR_GPC_NU_MAX];    /* B S D_Wc s_c of the constraint c being added */
-    gear_real_t tmp[GEAR_GPC_NU_MAX];     /* the kernels' scratch vector */
-    uint16_t mask;                        /* working-set membership */
-    uint8_t range;                        /* fixed: a value was clamped (the result is not exact) */
+    union {
+        gear_real_t sig[GEAR_GPC_NK_MAX]; /* the law's signals (gear_step_inl.h), before the QP */
+        struct {
+            gear_real_t u[GEAR_GPC_NU_MAX];    /* the primal iterate */
+            gear_real_t mu[GEAR_GPC_NU_MAX];   /* the multipliers (>= 0: oriented by side), ws order */
+            gear_real_t mus[GEAR_GPC_NU_MAX];  /* the working set's own optimum */
+            gear_real_t beta[GEAR_GPC_NU_MAX]; /* B S D_Wc s_c of the constraint c being added */
+            gear_real_t tmp[GEAR_GPC_NU_MAX];  /* the kernels' scratch vector */
+        };
+    };
+    uint16_t mask; /* working-set membership */
+    uint8_t range; /* fixed: a value was clamped (the result is not exact) */
 } gear_gpc_qpws_t;
+#ifndef __cplusplus
+_Static_assert(GEAR_GPC_NK_MAX <= 5 * GEAR_GPC_NU_MAX, "the signals fit the QP's vectors");
+#endif
 
 typedef struct {
-    /* Field order: what the unconstrained step reads comes first, so that on Cortex-M every
-     * access is one load with an immediate offset (VLDR reaches 1020 bytes). */
-    uint8_t nu, na, ndu; /* moves; dy terms (na) and da terms (nb + d) of the law */
-    uint8_t nrows;       /* rows of the law evaluated per step: 1, or nu when constrained */
-    uint8_t nc;          /* QP rows 2*nu - 1 when constrained, else 0 */
-    uint8_t primed;      /* 0 until the first step after reset */
-    uint8_t fast;        /* primed, unconstrained, na = 2, nb + d = 1: the specialised step */
-    uint8_t shift0;      /* fixed: row 0's gain shift (1..31 for the fast path), float: 0 */
-    gear_real_t u_max, du_max;
-    gear_real_t y_prev, u_prev; /* last y, last applied u */
+    /* Field order: what the fast step reads first, so that on Cortex-M each access is one load
+     * with a short immediate offset. */
+    gear_real_t y_prev, u_prev;        /* last y, last applied u */
     gear_real_t dyh[GEAR_GPC_NA_MAX];  /* dy(t-1), dy(t-2), ... (na - 1 used) */
-    gear_real_t dah[GEAR_GPC_NDU_MAX]; /* da(t-1), da(t-2), ... (nb + d - 1 used) */
+    gear_real_t u_max, du_max;
 #if GEAR_FIXED_POINT
+    /* The fast step (gear_step_inl.h) in one accumulator: acc = bias + sum_j k[0][j] sig_j +
+     * m_ua u_applied = 2^shift0 (u + u_max) + r, 0 <= r < 2^shift0, with m_ua = 2^shift0 and
+     * bias = 2^(shift0-1) + u_max 2^shift0 (the rounding of du and the offset); |u| <= u_max
+     * exactly when 0 <= acc < lim = (2 u_max + 1) 2^shift0, one unsigned comparison. */
+    int64_t fast_bias;
+    uint64_t fast_lim;
+    int32_t fast_mua;
+    uint8_t shift0; /* row 0's gain shift (1..28 for the fast step) */
     int32_t k[GEAR_GPC_NU_MAX][GEAR_GPC_NK_MAX]; /* mantissas < 2^28, value = m * 2^-shift[i] */
     uint8_t shift[GEAR_GPC_NU_MAX];
 #else
     gear_real_t k[GEAR_GPC_NU_MAX][GEAR_GPC_NK_MAX];
 #endif
+    gear_real_t dah[GEAR_GPC_NDU_MAX]; /* da(t-1), da(t-2), ... (nb + d - 1 used) */
+    uint8_t nu, na, ndu; /* moves; dy terms (na) and da terms (nb + d) of the law */
+    uint8_t nrows;       /* rows of the law evaluated per step: 1, or nu when constrained */
+    uint8_t nc;          /* QP rows 2*nu - 1 when constrained, else 0 */
+    uint8_t primed;      /* 0 until the first step after reset */
+    uint8_t fast;        /* primed, unconstrained, na = 2, nb + d = 1: the specialised step */
     /* ---- constrained QP (nc > 0) ---- */
     uint16_t qp_iter_max;
     uint16_t qp_flags, qp_iterations; /* the last constrained step's result */
@@ -163,11 +180,11 @@ typedef struct {
     uint8_t ws[GEAR_GPC_NU_MAX];      /* working set: constraint indices (any order) */
     int8_t side[GEAR_GPC_NU_MAX];     /* +1: at the upper bound, -1: at the lower */
     gear_qm_t dq[GEAR_GPC_NC_MAX][GEAR_GPC_NC_MAX]; /* dual Hessian D = A H^-1 A' (constant) */
-    gear_qm_t bq[GEAR_GPC_NU_MAX * (GEAR_GPC_NU_MAX + 1) / 2]; /* B = (D_WW)^-1 in ws order, packed
-                                                                 lower triangle (row a at a(a+1)/2) */
-    gear_qm_t hq[GEAR_GPC_NU_MAX * (GEAR_GPC_NU_MAX + 1) / 2]; /* H = G'G + lambda I, packed: B of
-                                                                 the rows 0..nu-1 (constant) */
-    gear_gpc_qpws_t qw;                             /* the solve's workspace (not on the stack) */
+    gear_qm_t bq[GEAR_GPC_NU_MAX * (GEAR_GPC_NU_MAX + 1) / 2]; /* B = (S D_WW S)^-1 in ws order,
+                                                                 packed lower triangle (row a at
+                                                                 a(a+1)/2), S = diag(side) */
+    gear_qm_t hq[GEAR_GPC_NU_MAX * (GEAR_GPC_NU_MAX + 1) / 2]; /* H = G'G + lambda I, packed */
+    gear_gpc_qpws_t qw;                                        /* the step's vectors */
 } gear_gpc_t;
 
 /* The QP of the last constrained step in double, for tests and benchmarks (host helper):

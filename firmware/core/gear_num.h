@@ -158,6 +158,66 @@ static inline int64_t gear_rshift_round_hu(int64_t v, unsigned sh)
 #include <arm_acle.h>
 static inline int32_t gear_add_sat(int32_t a, int32_t b) { return __qadd(a, b); }
 static inline int32_t gear_sub_sat(int32_t a, int32_t b) { return __qsub(a, b); }
+#elif defined(__ARM_ARCH_6M__) && defined(__GNUC__)
+/* ARMv6-M (Cortex-M0): the 32-bit sum and a branch on its overflow flag, the saturated value
+ * formed only on overflow: two instructions on the hot path, where GCC's int64 form takes about
+ * twelve and __builtin_sub_overflow about eight plus register moves. Same results. (Inline
+ * assembly for Thumb-1 is assembled in divided syntax unless it says otherwise.) */
+static inline int32_t gear_add_sat(int32_t a, int32_t b)
+{
+    int32_t r;
+    int32_t t;
+    __asm__(".syntax unified\n\t"
+            "adds %[r], %[a], %[b]\n\t"
+            "bvc 1f\n\t"
+            "asrs %[r], %[b], #31\n\t" /* overflow: b < 0 -> INT32_MIN, else INT32_MAX */
+            "movs %[t], #0\n\t"
+            "mvns %[t], %[t]\n\t"
+            "lsrs %[t], %[t], #1\n\t"
+            "eors %[r], %[t]\n"
+            "1:\n\t"
+            ".syntax divided"
+            : [r] "=&l"(r), [t] "=&l"(t)
+            : [a] "l"(a), [b] "l"(b)
+            : "cc");
+    return r;
+}
+static inline int32_t gear_sub_sat(int32_t a, int32_t b)
+{
+    int32_t r;
+    int32_t t;
+    __asm__(".syntax unified\n\t"
+            "subs %[r], %[a], %[b]\n\t"
+            "bvc 1f\n\t"
+            "asrs %[r], %[b], #31\n\t" /* overflow: b < 0 -> INT32_MAX, else INT32_MIN */
+            "movs %[t], #1\n\t"
+            "lsls %[t], %[t], #31\n\t"
+            "eors %[r], %[t]\n"
+            "1:\n\t"
+            ".syntax divided"
+            : [r] "=&l"(r), [t] "=&l"(t)
+            : [a] "l"(a), [b] "l"(b)
+            : "cc");
+    return r;
+}
+#elif defined(__GNUC__)
+/* Elsewhere (the host) the 32-bit sum and its overflow test. Same results. */
+static inline int32_t gear_add_sat(int32_t a, int32_t b)
+{
+    int32_t r;
+    if (__builtin_add_overflow(a, b, &r)) {
+        return (b < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return r;
+}
+static inline int32_t gear_sub_sat(int32_t a, int32_t b)
+{
+    int32_t r;
+    if (__builtin_sub_overflow(a, b, &r)) {
+        return (b < 0) ? INT32_MAX : INT32_MIN;
+    }
+    return r;
+}
 #else
 static inline int32_t gear_add_sat(int32_t a, int32_t b) { return gear_sat32((int64_t)a + (int64_t)b); }
 static inline int32_t gear_sub_sat(int32_t a, int32_t b) { return gear_sat32((int64_t)a - (int64_t)b); }
@@ -210,6 +270,64 @@ static inline uint64_t gear_umul64(uint32_t a, uint32_t b)
 static inline int64_t gear_mul64(int32_t a, int32_t b) { return (int64_t)a * (int64_t)b; }
 static inline uint64_t gear_umul64(uint32_t a, uint32_t b) { return (uint64_t)a * (uint64_t)b; }
 #endif
+
+/* acc + a * b, exactly (the caller bounds the sum). On ARMv6-M, whose MULS gives only the low
+ * 32 bits, GCC's code for the 64-bit form moves every partial product through the high
+ * registers (about 35 instructions per product, measured in the QEMU self-test); this is the
+ * same four 16 x 16 multiplies with the carries chained into acc directly: 19 instructions and
+ * seven low registers. Bit-identical to acc + (int64_t)a * b (tests/test_arm_qemu.py compares
+ * the Cortex-M0 image with the host bit for bit). */
+static inline int64_t gear_mla64(int64_t acc, int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__) && defined(__GNUC__)
+    uint32_t lo = (uint32_t)acc;
+    uint32_t hi = (uint32_t)((uint64_t)acc >> 32);
+    uint32_t ua = (uint32_t)a;
+    uint32_t ub = (uint32_t)b;
+    uint32_t t0;
+    uint32_t t1;
+    uint32_t t2;
+    /* GCC assumes divided syntax for Thumb-1 inline assembly (-masm-syntax-unified is off): the
+     * block switches to unified syntax and back. */
+    __asm__(".syntax unified\n\t"
+            "uxth %[t0], %[a]\n\t"   /* al */
+            "asrs %[a], %[a], #16\n\t" /* ah */
+            "uxth %[t1], %[b]\n\t"     /* bl */
+            "asrs %[b], %[b], #16\n\t" /* bh */
+            "mov %[t2], %[a]\n\t"
+            "muls %[t2], %[b]\n\t" /* ah bh */
+            "muls %[a], %[t1]\n\t" /* ah bl */
+            "muls %[b], %[t0]\n\t" /* al bh */
+            "muls %[t0], %[t1]\n\t" /* al bl, unsigned */
+            "adds %[lo], %[t0]\n\t"
+            "adcs %[hi], %[t2]\n\t"
+            "lsls %[t1], %[a], #16\n\t"
+            "asrs %[a], %[a], #16\n\t"
+            "adds %[lo], %[t1]\n\t"
+            "adcs %[hi], %[a]\n\t"
+            "lsls %[t1], %[b], #16\n\t"
+            "asrs %[b], %[b], #16\n\t"
+            "adds %[lo], %[t1]\n\t"
+            "adcs %[hi], %[b]\n\t"
+            ".syntax divided"
+            : [lo] "+l"(lo), [hi] "+l"(hi), [a] "+l"(ua), [b] "+l"(ub), [t0] "=&l"(t0), [t1] "=&l"(t1), [t2] "=&l"(t2)
+            :
+            : "cc");
+    return (int64_t)(((uint64_t)hi << 32) | lo);
+#else
+    return acc + (int64_t)a * (int64_t)b;
+#endif
+}
+
+/* v / 2^sh rounded (ties up) as an int32, for 1 <= sh <= 31 and a result that fits int32
+ * (the caller's bound): from the 32-bit halves, so that GCC knows the result is a 32-bit value
+ * (a product of it is then one SMULL, not a 64 x 64 multiply). Bit-identical to
+ * (int32_t)((v + 2^(sh-1)) >> sh). */
+static inline int32_t gear_rsh_to32(int64_t v, unsigned sh)
+{
+    const uint64_t r = (uint64_t)v + ((uint64_t)1 << (sh - 1U));
+    return (int32_t)(((uint32_t)r >> sh) | ((uint32_t)(r >> 32) << (32U - sh)));
+}
 
 /* (a * b) / 2^sh, rounded and saturated: a product of two Q numbers back to a Q format. */
 static inline int32_t gear_mul_q(int32_t a, int32_t b, unsigned sh)

@@ -97,7 +97,9 @@ GEAR_SIZE_FN int gear_smc_init(gear_smc_t *s, const gear_smc_cfg_t *cfg)
 #if GEAR_FIXED_POINT
     s->inv_phi = (int32_t)(1048576.0 / cfg->phi + 0.5);             /* Q11.20, <= 100 * 2^20 */
     s->lphi = (int32_t)(1048576.0 * cfg->lambda / cfg->phi + 0.5);  /* Q11.20, <= 1000 * 2^20 */
-    s->k3 = (int32_t)(1073741824.0 * cfg->k3 + 0.5);                /* Q30, <= 2^30 */
+    /* Q31, 2^31 - 1 for k3 = 1 (2^-31 short: 5e-10) */
+    const double k3q = 2147483648.0 * cfg->k3 + 0.5;
+    s->k3 = (k3q >= 2147483647.0) ? INT32_MAX : (int32_t)k3q;
 #else
     s->inv_phi = (gear_real_t)(1.0 / cfg->phi);
     s->lphi = (gear_real_t)(cfg->lambda / cfg->phi);
@@ -106,6 +108,10 @@ GEAR_SIZE_FN int gear_smc_init(gear_smc_t *s, const gear_smc_cfg_t *cfg)
     s->u_max = gear_num_from_double(cfg->u_max);
     s->c_y = gear_num_from_double(cfg->c - cfg->lambda);
     s->law = cfg->law;
+#if GEAR_FIXED_POINT
+    s->bias = ((int64_t)1 << (GEAR_Q_SIG - 1)) + ((int64_t)s->u_max << GEAR_Q_SIG); /* 2^26 + u_max 2^27, Q54 */
+    s->lim = (uint64_t)(2U * (uint32_t)s->u_max + 1U) << GEAR_Q_SIG; /* u_max <= 2^30: < 2^59 */
+#endif
     return 0;
 }
 
@@ -114,10 +120,18 @@ void gear_smc_reset(gear_smc_t *s) { (void)s; }
 gear_real_t gear_smc_step(const gear_smc_t *s, gear_real_t x, gear_real_t y, uint8_t *saturated)
 {
     GEAR_ASSERT(s != NULL);
-    const gear_real_t u = smc_u_inl(s, x, y);
+#if GEAR_FIXED_POINT
+    const int64_t acc = smc_acc_inl(s, x, y, false);
+    if (saturated != NULL) {
+        *saturated = (uint8_t)(smc_in_range(s, acc) ? 0U : 1U);
+    }
+    return smc_u_of(s, acc);
+#else
+    const gear_real_t u = smc_u_inl(s, x, y, false);
     const bool in = gear_in_range(u, s->u_max);
     if (saturated != NULL) {
         *saturated = (uint8_t)((in || gear_nonfinite(u)) ? 0U : 1U);
     }
     return in ? u : (gear_nonfinite(u) ? u : gpc_clamp(u, s->u_max));
+#endif
 }

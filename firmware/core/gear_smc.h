@@ -11,7 +11,7 @@
  *
  * Fixed build: x clamped to +-6 (beyond the CAN frame's +-5.24), the cubic as k3*(x*(x^2 - 1)),
  * the terms summed in int64 (Q54) and rounded and saturated once (gear_step_inl.h); 1/phi and
- * lambda/phi are kept in Q11.20 (phi >= 0.01), k3 in Q30.
+ * lambda/phi are kept in Q11.20 (phi >= 0.01), k3 in Q31 (k3 = 1 as 1 - 2^-31).
  * tanh is the rational approximation t(v) = v*(27 + v^2)/(27 + 9*v^2), |v| <= 3,
  * t = sign(v) beyond; |t(v) - tanh(v)| <= 0.0236 for all v (max near |v| = 1.57). Both builds use the same
  * approximation, so float and fixed agree; GEAR_SMC_TANH is for comparison only.
@@ -40,11 +40,19 @@ typedef struct {
 } gear_smc_cfg_t;
 
 typedef struct {
+#if GEAR_FIXED_POINT
+    /* The step's sum in one accumulator (gear_step_inl.h): acc = bias + (u's terms in Q54) =
+     * 2^27 (u + u_max) + r, 0 <= r < 2^27, u in Q27, with bias = 2^26 + u_max 2^27 (the rounding
+     * and the offset); |u| <= u_max exactly when 0 <= acc < lim = (2 u_max + 1) 2^27, one
+     * unsigned comparison. */
+    int64_t bias;
+    uint64_t lim;
+#endif
     gear_real_t k, u_max;
     gear_real_t inv_phi; /* 1/phi; fixed build: Q11.20 (not the signal format: 1/phi may be 100) */
     gear_real_t lphi;    /* lambda/phi; fixed build: Q11.20 (<= 1000) */
     gear_real_t c_y;     /* c - lambda */
-    gear_real_t k3;      /* fixed build: Q30 (k3 <= 1) */
+    gear_real_t k3;      /* fixed build: Q31 (k3 <= 1, 1 held as 2^31 - 1) */
     gear_smc_law_t law;
 } gear_smc_t;
 

@@ -37,11 +37,15 @@
 #define GEAR_ALWAYS_INLINE inline __attribute__((always_inline))
 #define GEAR_COLD __attribute__((noinline, cold))
 #define GEAR_NOINLINE __attribute__((noinline))
+/* A function GCC's interprocedural passes leave alone (no clone with changed arguments): the
+ * step's paths are tail-called with gear_ctrl_step's arguments as they arrive. */
+#define GEAR_PATH_FN __attribute__((noinline, noipa))
 #define GEAR_LIKELY(x) __builtin_expect(!!(x), 1)
 #else
 #define GEAR_ALWAYS_INLINE inline
 #define GEAR_COLD
 #define GEAR_NOINLINE
+#define GEAR_PATH_FN
 #define GEAR_LIKELY(x) (x)
 #endif
 
@@ -148,7 +152,7 @@ static GEAR_ALWAYS_INLINE gear_real_t gpc_row(const gear_gpc_t *g, unsigned i, c
     const unsigned sh = g->shift[i];
     int64_t acc = (int64_t)1 << (sh - 1U);
     for (unsigned j = 0U; j < n; j++) {
-        acc += gear_mul64(k[j], sig[j]);
+        acc = gear_mla64(acc, k[j], sig[j]);
     }
     return gear_sat32(gpc_asr(acc, sh));
 #else
@@ -183,7 +187,7 @@ static GEAR_ALWAYS_INLINE void gpc_commit(gear_gpc_t *g, gear_real_t y, gear_rea
 static GEAR_ALWAYS_INLINE void gpc_update_fast(gear_gpc_t *g)
 {
 #if GEAR_FIXED_POINT
-    const bool shift_ok = (g->shift0 >= 1U) && (g->shift0 <= 31U); /* gpc_asr_lt32 */
+    const bool shift_ok = (g->shift0 >= 1U) && (g->shift0 <= 28U); /* gpc_fast_acc's bound */
 #else
     const bool shift_ok = true;
 #endif
@@ -207,7 +211,7 @@ static GEAR_ALWAYS_INLINE gear_real_t gpc_step_inl(gear_gpc_t *g, gear_real_t x,
     const bool primed = (g->primed != 0U);
     const gear_real_t y_prev = primed ? g->y_prev : y;
     const gear_real_t u_prev = primed ? g->u_prev : u_applied;
-    gear_real_t sig[GEAR_GPC_NK_MAX];
+    gear_real_t *sig = g->qw.sig; /* in the controller: the step's stack stays small */
     const unsigned n = gpc_signals(g, x, y, w, u_applied, y_prev, u_prev, sig);
     const gear_real_t du = gpc_row(g, 0U, sig, n);
     *du_unc = du;
@@ -240,23 +244,42 @@ static GEAR_ALWAYS_INLINE gear_real_t gpc_step_inl(gear_gpc_t *g, gear_real_t x,
     return gpc_clamp(uu, g->u_max);
 }
 
+#if GEAR_FIXED_POINT
+/* The fast step's accumulator (g->fast != 0: the law of row 0 with na = 2 and nb + d = 1
+ * written out, gear_gpc_t.fast_bias): acc = 2^shift0 (u + u_max) + r, 0 <= r < 2^shift0, for the
+ * exact u = u_applied + du, du rounded once as gpc_row rounds it. Six products below 2^59 each
+ * (gains and m_ua below 2^28, signals int32) and the bias below 2^58.1: |acc| < 2^62. */
+static GEAR_ALWAYS_INLINE int64_t gpc_fast_acc(const gear_gpc_t *g, int32_t x, int32_t y, int32_t w, int32_t u_applied,
+                                               int32_t *dy_out)
+{
+    const int32_t *k = g->k[0];
+    const int32_t dy = gear_sub_sat(y, g->y_prev);
+    int64_t acc = g->fast_bias;
+    acc = gear_mla64(acc, k[0], gear_sub_sat(w, y));
+    acc = gear_mla64(acc, k[1], x);
+    acc = gear_mla64(acc, k[2], dy);
+    acc = gear_mla64(acc, k[3], g->dyh[0]);
+    acc = gear_mla64(acc, k[4], gear_sub_sat(u_applied, g->u_prev));
+    acc = gear_mla64(acc, g->fast_mua, u_applied);
+    *dy_out = dy;
+    return acc;
+}
+
+/* |u| <= u_max for the fast step's accumulator. */
+static GEAR_ALWAYS_INLINE bool gpc_fast_in_range(const gear_gpc_t *g, int64_t acc) { return (uint64_t)acc < g->fast_lim; }
+
+/* u of an accumulator in range (its value fits 31 bits). */
+static GEAR_ALWAYS_INLINE int32_t gpc_fast_u(const gear_gpc_t *g, int64_t acc)
+{
+    return (int32_t)(uint32_t)gpc_asr_lt32(acc, g->shift0) - g->u_max;
+}
+#else
 /* The unconstrained move of the fast path (g->fast != 0): the law of row 0 with na = 2 and
  * nb + d = 1 written out; the same arithmetic, in the same order, as gpc_row. Writes nothing. */
 static GEAR_ALWAYS_INLINE gear_real_t gpc_fast_du(const gear_gpc_t *g, gear_real_t x, gear_real_t y, gear_real_t w,
                                                   gear_real_t u_applied, gear_real_t *dy_out)
 {
     const gear_real_t *k = g->k[0];
-#if GEAR_FIXED_POINT
-    const int32_t dy = gear_sub_sat(y, g->y_prev);
-    const unsigned sh = g->shift0; /* 1..31 (gpc_update_fast) */
-    int64_t acc = ((int64_t)1 << (sh - 1U)) + gear_mul64(k[0], gear_sub_sat(w, y));
-    acc += gear_mul64(k[1], x);
-    acc += gear_mul64(k[2], dy);
-    acc += gear_mul64(k[3], g->dyh[0]);
-    acc += gear_mul64(k[4], gear_sub_sat(u_applied, g->u_prev));
-    *dy_out = dy;
-    return gear_sat32(gpc_asr_lt32(acc, sh));
-#else
     const gear_real_t dy = y - g->y_prev;
     gear_real_t acc = k[0] * (w - y);
     acc = GEAR_FMA(k[1], x, acc);
@@ -265,8 +288,8 @@ static GEAR_ALWAYS_INLINE gear_real_t gpc_fast_du(const gear_gpc_t *g, gear_real
     acc = GEAR_FMA(k[4], u_applied - g->u_prev, acc);
     *dy_out = dy;
     return acc;
-#endif
 }
+#endif
 
 /* ---------------------------------------------------------------- SMC */
 
@@ -298,28 +321,43 @@ GEAR_NOINLINE static int32_t smc_switch_other(gear_smc_law_t law, int64_t v)
     return (num >= 0) ? q : -q;
 }
 
-/* The SMC's unclamped u = c_y*y - k*sw + k3*(x^3 - x): the sum is formed in Q54 and rounded
- * once. The cubic needs two intermediate roundings: x^2 - 1 (exact in Q54) to Q25 and
- * x*(x^2 - 1) to Q23 (|x^3 - x| <= 210 with |x| clamped to 6, beyond the CAN frame's 5.24);
- * k3 <= 1 is kept in Q30, so 2*k3*(x^3 - x) is in Q54. v = s/phi in Q27 from y*(1/phi) and
- * x*(lambda/phi), both exact in Q47 (< 2^61.1 together), rounded once (for the switching
- * function only). Bounds of the sum: |c_y*y| < 10*16*2^54 = 2^61.3, |k*sw| <= 10*2^54 = 2^57.3,
- * |2*k3*cub| < 2*2^30*1.76e9 = 2^61.7: < 2^62.6. */
-static GEAR_ALWAYS_INLINE int32_t smc_u_inl(const gear_smc_t *s, gear_real_t x, gear_real_t y)
+/* The SMC's u = c_y*y - k*sw + k3*(x^3 - x) as a biased accumulator (gear_smc_t.bias):
+ * acc = 2^27 (u + u_max) + r, 0 <= r < 2^27 (Q54), for u rounded once from its Q54 sum. The
+ * cubic needs two intermediate roundings: x^2 - 1 (exact in Q54) to Q25 and x*(x^2 - 1) to Q23
+ * (|x^3 - x| <= 210 with |x| clamped to 6, beyond the CAN frame's 5.24); k3 <= 1 is kept in
+ * Q31, so k3*(x^3 - x) is in Q54. v = s/phi in Q27 from y*(1/phi) and x*(lambda/phi), both
+ * exact in Q47 (< 2^61.1 together), rounded once (for the switching function only). Bounds of
+ * the sum: |c_y*y| < 10*16*2^54 = 2^61.3, |k*sw| <= 10*2^54 = 2^57.3, |k3*cub| < 2^31*1.76e9
+ * = 2^61.7, bias < 2^57.1: < 2^62.7. */
+static GEAR_ALWAYS_INLINE int64_t smc_acc_inl(const gear_smc_t *s, gear_real_t x, gear_real_t y, bool sat_only)
 {
     const int32_t xc = gear_clamp_sym32(x, (int32_t)(6 * GEAR_SMC_Q1));
-    const int64_t x2m1 = gear_mul64(xc, xc) - ((int64_t)1 << 54);   /* Q54, exact, |.| < 2^59.2 */
-    const int32_t x2 = (int32_t)GEAR_RSH(x2m1, 29);                 /* Q25, < 2^30.2 */
-    const int32_t cub = (int32_t)GEAR_RSH(gear_mul64(xc, x2), 29);  /* x^3 - x, Q23, < 2^30.8 */
-    const int64_t v = GEAR_RSH(gear_mul64(y, s->inv_phi) + gear_mul64(x, s->lphi), 20); /* Q27 */
+    const int64_t x2m1 = gear_mul64(xc, xc) - ((int64_t)1 << 54); /* Q54, exact, |.| < 2^59.2 */
+    const int32_t x2 = gear_rsh_to32(x2m1, 29);                   /* Q25, < 2^30.2 */
+    const int32_t cub = gear_rsh_to32(gear_mul64(xc, x2), 29);    /* x^3 - x, Q23, < 2^30.8 */
+    const int64_t sv = gear_mla64(gear_mul64(y, s->inv_phi), x, s->lphi); /* s/phi in Q47 */
     int32_t sw;
-    if (GEAR_LIKELY(s->law == GEAR_SMC_SAT)) {
-        sw = (int32_t)((v > GEAR_SMC_Q1) ? GEAR_SMC_Q1 : ((v < -GEAR_SMC_Q1) ? -GEAR_SMC_Q1 : v));
+    if (sat_only || GEAR_LIKELY(s->law == GEAR_SMC_SAT)) {
+        /* sat(round(sv / 2^20)) = round(clamp(sv, +-Q1 2^20) / 2^20): one int32 result, whose
+         * product GCC then forms as one MAC */
+        const int64_t lim = GEAR_SMC_Q1 << 20;
+        sw = gear_rsh_to32((sv > lim) ? lim : ((sv < -lim) ? -lim : sv), 20);
     } else {
-        sw = smc_switch_other(s->law, v);
+        sw = smc_switch_other(s->law, GEAR_RSH(sv, 20));
     }
-    const int64_t acc = gear_mul64(s->c_y, y) - gear_mul64(s->k, sw) + 2 * gear_mul64(s->k3, cub);
-    return gear_sat32(GEAR_RSH(acc, GEAR_Q_SIG));
+    return gear_mla64(gear_mla64(gear_mla64(s->bias, s->c_y, y), -s->k, sw), s->k3, cub);
+}
+
+/* |u| <= u_max for the SMC's accumulator. */
+static GEAR_ALWAYS_INLINE bool smc_in_range(const gear_smc_t *s, int64_t acc) { return (uint64_t)acc < s->lim; }
+
+/* u of an accumulator in range (|u| <= u_max), or clamped to +-u_max by its sign. */
+static GEAR_ALWAYS_INLINE int32_t smc_u_of(const gear_smc_t *s, int64_t acc)
+{
+    if (smc_in_range(s, acc)) {
+        return (int32_t)(acc >> GEAR_Q_SIG) - s->u_max;
+    }
+    return (acc < 0) ? -s->u_max : s->u_max;
 }
 
 #else /* floating point */
@@ -343,14 +381,15 @@ GEAR_NOINLINE static gear_real_t smc_switch_other(gear_smc_law_t law, gear_real_
 }
 
 /* The SMC's unclamped u: c_y*y - k*sw + k3*(x*(x*x - 1)), as fused multiply-adds. NaN/Inf in x
- * or y gives a non-finite u (every term multiplies x or y, and 0*Inf is NaN). */
-static GEAR_ALWAYS_INLINE gear_real_t smc_u_inl(const gear_smc_t *s, gear_real_t x, gear_real_t y)
+ * or y gives a non-finite u (every term multiplies x or y, and 0*Inf is NaN). sat_only: the
+ * caller knows the law is GEAR_SMC_SAT. */
+static GEAR_ALWAYS_INLINE gear_real_t smc_u_inl(const gear_smc_t *s, gear_real_t x, gear_real_t y, bool sat_only)
 {
     const gear_real_t one = (gear_real_t)1;
     const gear_real_t v = GEAR_FMA(s->lphi, x, y * s->inv_phi);
     gear_real_t sw;
-    if (GEAR_LIKELY(s->law == GEAR_SMC_SAT)) {
-        sw = (v > one) ? one : ((v < -one) ? -one : v);
+    if (sat_only || GEAR_LIKELY(s->law == GEAR_SMC_SAT)) {
+        sw = gear_in_range(v, one) ? v : ((v > (gear_real_t)0) ? one : -one); /* NaN: -1, u NaN */
     } else {
         sw = smc_switch_other(s->law, v);
     }
