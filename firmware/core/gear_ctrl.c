@@ -1,4 +1,7 @@
 /* gear_ctrl.c: the controller interface (GPC / SMC / OFF behind one step). See gear_ctrl.h. */
+#if defined(__ARM_ARCH_6M__)
+#define GEAR_NUM_DEFINE_FROM_DOUBLE 1 /* the one copy of gear_num_from_double (gear_num.h) */
+#endif
 #include "gear_ctrl.h"
 
 #include "gear_step_inl.h"

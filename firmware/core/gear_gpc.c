@@ -634,6 +634,12 @@ GPC_INIT_FN void gear_gpc_reset(gear_gpc_t *g)
 
 /* ================================================================ the QP (dual active set) */
 
+/* GCC turns short copy loops into memmove calls (loop distribution): a call and a libc frame on
+ * the step's stack for copies of at most GEAR_GPC_NU_MAX words. Not in the QP. */
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC optimize("no-tree-loop-distribute-patterns")
+#endif
+
 /* Notation (gear_gpc.h): rows a_c of A (c < nu: e_c, the merged first move and the du rows;
  * c = nu - 1 + i: the u row of move i, the prefix sum e_0 + .. + e_i), D = A H^-1 A' (constant,
  * g->dq; row c holds H^-1 a_c in its first nu entries), the working set W (g->ws, g->side, in
@@ -709,7 +715,8 @@ GPC_INIT_FN void gear_gpc_reset(gear_gpc_t *g)
 _Static_assert(GEAR_GPC_NU_MAX <= 8, "a QP dot product of <= 8 products < 2^59 stays below 2^62.1");
 _Static_assert(GEAR_GPC_NC_MAX <= 16, "the working-set mask is 16 bits");
 typedef int32_t qv_t;
-typedef int64_t qd_t; /* a difference of two values (compared only) */
+typedef int64_t qd_t;   /* a difference of two values (compared only) */
+typedef int64_t qacc_t; /* a bound or sum in the step's format before its narrowing */
 
 /* The exact 32 x 32 -> 64-bit products; on ARMv6-M functions (each inline copy of the
  * four-multiply form is about 40 bytes of flash, and the M0 image must fit 32 KiB). */
@@ -750,8 +757,10 @@ static int32_t qp_fms(gear_gpc_qpws_t *w, int32_t base, int32_t a, int32_t b, un
     return qp_sat(w, (int64_t)base - qp_rsh(qp_mul(a, b), sh), lim);
 }
 
-/* v * 2^-sh for any signed shift (sh > 0: rounded right shift, sh <= 0: left shift), clamped. */
-QP_FN static int32_t qp_scale(gear_gpc_qpws_t *w, int64_t v, int sh, int32_t lim)
+/* v * 2^-sh for any signed shift (sh > 0: rounded right shift, sh <= 0: left shift), for the
+ * caller to clamp: a left shift stops growing beyond 2^32 (beyond every clamp). Three arguments,
+ * all in registers. */
+QP_FN static int64_t qp_shift(int64_t v, int sh)
 {
     if (sh > 31) { /* 32..62: floor by sh - 31 first; floor((floor(v/2^a) + 2^(b-1)) / 2^b) is
                       floor((v + 2^(a+b-1)) / 2^(a+b)), so the result is rounded once */
@@ -759,13 +768,14 @@ QP_FN static int32_t qp_scale(gear_gpc_qpws_t *w, int64_t v, int sh, int32_t lim
         sh = 31;
     }
     if (sh > 0) {
-        return qp_sat(w, qp_rsh(v, (unsigned)sh), lim);
+        return qp_rsh(v, (unsigned)sh);
     }
+    const int64_t big = (int64_t)1 << 32;
     for (int k = sh; k < 0; k++) {
-        v = (v > lim) ? lim : ((v < -lim) ? -lim : v);
+        v = (v > big) ? big : ((v < -big) ? -big : v);
         v *= 2;
     }
-    return qp_sat(w, v, lim);
+    return v;
 }
 
 /* 1/x for x >= 1: returns m in (2^30, 2^31) and *e with 1/x = m * 2^-e (relative error below
@@ -793,6 +803,7 @@ QP_FN static uint32_t qp_recip(uint32_t x, unsigned *e)
 #else
 typedef gear_real_t qv_t;
 typedef gear_real_t qd_t;
+typedef gear_real_t qacc_t;
 #define QP_TOL ((gear_real_t)9.5367431640625e-07) /* 2^-20 */
 #define QP_BETA_TOL ((gear_real_t)9.765625e-04)    /* 2^-10 */
 #endif
@@ -833,7 +844,8 @@ QP_FN static void qp_symv(gear_gpc_qpws_t *w, const gear_qm_t *t, const qv_t *x,
 #else
     (void)w;
     (void)sh;
-    /* one sweep over the packed entries, each used for its row and its column */
+    /* one sweep over the packed entries, each used for its row and its column: y[a] is set at
+     * the end of row a, before any later row adds to it */
     for (unsigned a = 0U; a < k; a++) {
         const gear_real_t xa = x[a];
         gear_real_t s = 0;
@@ -860,9 +872,9 @@ static GEAR_ALWAYS_INLINE void qp_primal_move(gear_gpc_qpws_t *w, const gear_qm_
 }
 #endif
 
-/* w->u = U* - sum_j s_j mu_j D[ws_j][0..nu-1] for the multipliers w->mu; nu = qn when qn > 0
+/* w->u = U* - sum_j s_j mu_j D[ws_j][0..nu-1] for the multipliers mu; nu = qn when qn > 0
  * (the loops over the moves unrolled), else g->nu. */
-static GEAR_ALWAYS_INLINE void qp_primal_n(gear_gpc_t *g, unsigned qn)
+static GEAR_ALWAYS_INLINE void qp_primal_n(gear_gpc_t *g, const qv_t *mu, unsigned qn)
 {
     gear_gpc_qpws_t *w = &g->qw;
     const unsigned nw = g->nw;
@@ -871,7 +883,7 @@ static GEAR_ALWAYS_INLINE void qp_primal_n(gear_gpc_t *g, unsigned qn)
     int32_t lam[GEAR_GPC_NU_MAX];
     for (unsigned j = 0U; j < nw; j++) {
         rows[j] = g->dq[g->ws[j]];
-        lam[j] = qp_sgn(w->mu[j], g->side[j]);
+        lam[j] = qp_sgn(mu[j], g->side[j]);
     }
     const unsigned sh = (unsigned)g->d_shift + QP_SH;
     if (qn > 0U) {
@@ -893,7 +905,7 @@ static GEAR_ALWAYS_INLINE void qp_primal_n(gear_gpc_t *g, unsigned qn)
         }
         for (unsigned j = 0U; j < nw; j++) {
             const gear_qm_t *dr = g->dq[g->ws[j]];
-            const gear_real_t lj = qp_sgn(w->mu[j], g->side[j]);
+            const gear_real_t lj = qp_sgn(mu[j], g->side[j]);
             QP_UNROLL
             for (unsigned i = 0U; i < qn; i++) {
                 u[i] = GEAR_FMA(-dr[i], lj, u[i]);
@@ -905,15 +917,12 @@ static GEAR_ALWAYS_INLINE void qp_primal_n(gear_gpc_t *g, unsigned qn)
         }
     } else {
         const unsigned nu = g->nu;
-        for (unsigned i = 0U; i < nu; i++) {
-            w->u[i] = w->ustar[i];
-        }
-        for (unsigned j = 0U; j < nw; j++) {
-            const gear_qm_t *dr = g->dq[g->ws[j]];
-            const gear_real_t lj = qp_sgn(w->mu[j], g->side[j]);
-            for (unsigned i = 0U; i < nu; i++) {
-                w->u[i] = GEAR_FMA(-dr[i], lj, w->u[i]);
+        for (unsigned i = 0U; i < nu; i++) { /* move by move: no copy loop (a memcpy call) */
+            gear_real_t ui = w->ustar[i];
+            for (unsigned j = 0U; j < nw; j++) {
+                ui = GEAR_FMA(-g->dq[g->ws[j]][i], qp_sgn(mu[j], g->side[j]), ui);
             }
+            w->u[i] = ui;
         }
     }
 #endif
@@ -999,15 +1008,15 @@ static GEAR_ALWAYS_INLINE unsigned qp_scan_n(gear_gpc_t *g, int *side, qv_t *vio
     return b.c;
 }
 
-QP_FN static void qp_primal(gear_gpc_t *g)
+QP_FN static void qp_primal(gear_gpc_t *g, const qv_t *mu)
 {
 #if GEAR_GPC_QP_FAST_NU > 0
     if ((g->nu == GEAR_GPC_QP_FAST_NU) && (g->qp_general == 0U)) {
-        qp_primal_n(g, GEAR_GPC_QP_FAST_NU);
+        qp_primal_n(g, mu, GEAR_GPC_QP_FAST_NU);
         return;
     }
 #endif
-    qp_primal_n(g, 0U);
+    qp_primal_n(g, mu, 0U);
 }
 
 QP_FN static unsigned qp_scan(gear_gpc_t *g, int *side, qv_t *viol)
@@ -1039,9 +1048,6 @@ QP_FN static qv_t qp_beta(gear_gpc_t *g, unsigned c, int sd)
     }
     return qp_sat(w, (int64_t)dc[c] - ((acc + ((int64_t)1 << (QP_LQ - 1U))) >> QP_LQ), QP_CLAMP);
 #else
-    for (unsigned a = 0U; a < nw; a++) {
-        w->beta[a] = 0;
-    }
     qp_symv(w, g->bq, dwc, w->beta, nw, 0U);
     gear_real_t q = dc[c];
     for (unsigned a = 0U; a < nw; a++) {
@@ -1066,7 +1072,8 @@ static GEAR_ALWAYS_INLINE void qp_aged(gear_gpc_t *g) { g->qage = (uint8_t)((g->
 /* Adds constraint c on side sd with multiplier muc (0 unless it comes from a dependent step),
  * violation viol = |a_c'U - b_c| at the current primal, beta and q from qp_beta: the working
  * set's optimum w->mus = [mu - t beta; muc + t], t = viol / q, and B's new row: B += gamma beta',
- * row k = [-gamma', 1/q], gamma = beta / q. */
+ * row k = [-gamma', 1/q], gamma = beta / q. The current multipliers mu are w->mus on entry (the
+ * caller's dual feasible optimum); w->mu gets [mu; muc]. */
 QP_FN static void qp_add(gear_gpc_t *g, unsigned c, int sd, qv_t viol, qv_t q, qv_t muc)
 {
     gear_gpc_qpws_t *w = &g->qw;
@@ -1076,26 +1083,34 @@ QP_FN static void qp_add(gear_gpc_t *g, unsigned c, int sd, qv_t viol, qv_t q, q
 #if GEAR_FIXED_POINT
     unsigned e = 0U;
     const int32_t m = (int32_t)qp_recip((uint32_t)q, &e); /* 1/q = m 2^-(e - d_shift) */
-    const int32_t tt = qp_scale(w, qp_mul(viol, m), (int)e - (int)g->d_shift - (int)QP_SH, QP_CLAMP);
+    const int32_t tt = qp_sat(w, qp_shift(qp_mul(viol, m), (int)e - (int)g->d_shift - (int)QP_SH), QP_CLAMP);
     const int gsh = (int)QP_LQ + (int)e - (int)g->d_shift - (int)g->b_shift;
+    int32_t *ng = w->tmp; /* -gamma in B's format: the new row */
     for (unsigned a = 0U; a < k; a++) {
-        const int32_t ba = w->beta[a];
-        w->mus[a] = qp_fms(w, w->mu[a], tt, ba, QP_LQ, QP_CLAMP);
-        const int32_t ga = qp_scale(w, qp_mul(ba, m), gsh, QP_MCLAMP); /* B's format */
+        const int32_t ma = w->mus[a];
+        w->mu[a] = ma;
+        w->mus[a] = qp_fms(w, ma, tt, w->beta[a], QP_LQ, QP_CLAMP);
+        ng[a] = -qp_sat(w, qp_shift(qp_mul(w->beta[a], m), gsh), QP_MCLAMP);
+    }
+    for (unsigned a = 0U; a < k; a++) { /* B += gamma beta' (lower triangle) */
+        const int32_t nga = ng[a];
+        const int32_t *beta = w->beta;
         for (unsigned b = 0U; b <= a; b++) {
-            *t = qp_fms(w, *t, -ga, w->beta[b], QP_LQ, QP_MCLAMP);
+            *t = qp_fms(w, *t, nga, beta[b], QP_LQ, QP_MCLAMP);
             t++;
         }
-        tk[a] = -ga;
+        tk[a] = nga;
     }
-    tk[k] = qp_scale(w, (int64_t)m, (int)e - (int)g->d_shift - (int)g->b_shift, QP_MCLAMP);
+    tk[k] = qp_sat(w, qp_shift((int64_t)m, (int)e - (int)g->d_shift - (int)g->b_shift), QP_MCLAMP);
     w->mus[k] = qp_sat(w, (int64_t)muc + tt, QP_CLAMP);
 #else
     const gear_real_t iq = (gear_real_t)1 / q;
     const gear_real_t tt = viol * iq;
     for (unsigned a = 0U; a < k; a++) {
         const gear_real_t ba = w->beta[a];
-        w->mus[a] = GEAR_FMA(-tt, ba, w->mu[a]);
+        const gear_real_t ma = w->mus[a];
+        w->mu[a] = ma;
+        w->mus[a] = GEAR_FMA(-tt, ba, ma);
         const gear_real_t ga = ba * iq;
         for (unsigned b = 0U; b <= a; b++) {
             *t = GEAR_FMA(ga, w->beta[b], *t);
@@ -1121,8 +1136,8 @@ QP_FN static void qp_drop(gear_gpc_t *g, unsigned j)
     gear_gpc_qpws_t *w = &g->qw;
     const unsigned n = g->nw;
     gear_qm_t *t = g->bq;
-    qv_t *bj = w->tmp;         /* column j of B */
-    qv_t rho[GEAR_GPC_NU_MAX]; /* column j / B_jj */
+    qv_t *bj = w->tmp;   /* column j of B */
+    qv_t *rho = w->beta; /* column j / B_jj (beta is not in use during a drop) */
     for (unsigned a = 0U; a < n; a++) {
         bj[a] = (a <= j) ? t[QP_ROW(j) + a] : t[QP_ROW(a) + j];
     }
@@ -1132,7 +1147,7 @@ QP_FN static void qp_drop(gear_gpc_t *g, unsigned j)
     unsigned e = 0U;
     const int32_t m = (int32_t)qp_recip((uint32_t)((bjj > 0) ? bjj : 1), &e); /* 1/B_jj = m 2^-(e - b_shift) */
     for (unsigned a = 0U; a < n; a++) {
-        rho[a] = qp_scale(w, qp_mul(bj[a], m), (int)e - (int)QP_LQ, QP_CLAMP); /* Q27 */
+        rho[a] = qp_sat(w, qp_shift(qp_mul(bj[a], m), (int)e - (int)QP_LQ), QP_CLAMP); /* Q27 */
         w->mus[a] = qp_fms(w, w->mus[a], rho[a], mj, QP_LQ, QP_CLAMP);
     }
 #else
@@ -1198,7 +1213,7 @@ QP_FN static unsigned qp_ratio_test(gear_gpc_qpws_t *w, const qv_t *num, const q
 #if GEAR_FIXED_POINT
         unsigned e = 0U;
         const uint32_t m = qp_recip((uint32_t)den[jb], &e);
-        *ratio = qp_scale(w, (int64_t)qp_umul((uint32_t)num[jb], m), (int)e - (int)qs, QP_CLAMP);
+        *ratio = qp_sat(w, qp_shift((int64_t)qp_umul((uint32_t)num[jb], m), (int)e - (int)qs), QP_CLAMP);
 #else
         (void)w;
         (void)qs;
@@ -1220,6 +1235,7 @@ QP_FN static bool qp_dependent(gear_gpc_t *g, unsigned c, int sd, qv_t viol)
     unsigned ok = 0U;
     for (unsigned k = 0U; k < n; k++) {
         ok |= (w->beta[k] > QP_BETA_TOL) ? (1U << k) : 0U;
+        w->mu[k] = w->mus[k]; /* the current multipliers: the dual feasible optimum */
     }
     qv_t best = 0;
     const unsigned jb = qp_ratio_test(w, w->mu, w->beta, ok, n, &best, 27U); /* fixed: Q27 */
@@ -1252,7 +1268,7 @@ QP_FN static bool qp_start(gear_gpc_t *g, const gear_qm_t *t)
     gear_gpc_qpws_t *w = &g->qw;
     const unsigned nu = g->nu;
     const unsigned nw = g->nw;
-    qv_t zp[GEAR_GPC_NU_MAX]; /* the prefix sums of U* (fixed: saturated to int32, flagged) */
+    qv_t *zp = w->u; /* the prefix sums of U* (fixed: saturated to int32, flagged); U is formed later */
 #if GEAR_FIXED_POINT
     int64_t s = 0;
 #else
@@ -1276,7 +1292,6 @@ QP_FN static bool qp_start(gear_gpc_t *g, const gear_qm_t *t)
         r[k] = qp_sgn(qp_sat(w, (int64_t)z - qp_bound(w, nu, c, sd), QP_CLAMP), sd);
 #else
         r[k] = qp_sgn(z - qp_bound(w, nu, c, sd), sd);
-        w->mus[k] = 0;
 #endif
         mask |= 1U << c;
     }
@@ -1302,8 +1317,8 @@ static GEAR_ALWAYS_INLINE qv_t qp_h(const gear_gpc_t *g, unsigned i, unsigned j)
  * ub - the sum, within du_max). A_W = P is invertible with P^-1 = Q, whose column a is
  * e_a - e_r(a) (r(a) = m for a < m, a + 1 for a >= m; the e_r(a) term absent when r(a) = nu), so
  * B = (P H^-1 P')^-1 = Q' H Q: four entries of H per entry, no product (m = nu: B = H).
- * Returns whether its optimum is dual feasible, i.e. it is the QP's solution. */
-QP_FN static bool qp_ramp(gear_gpc_t *g, int sd)
+ * Its optimum (qp_start) is the QP's solution when it is dual feasible. */
+QP_FN static void qp_ramp(gear_gpc_t *g, int sd)
 {
     gear_gpc_qpws_t *w = &g->qw;
     const unsigned nu = g->nu;
@@ -1350,23 +1365,45 @@ QP_FN static bool qp_ramp(gear_gpc_t *g, int sd)
 #endif
         }
     }
-    return qp_start(g, g->bq);
 }
 
-/* The constrained first move for U* = ustar (nu moves in the step's format) and u_prev =
- * g->u_prev; *flags gets GEAR_STEP_FLAG_QP_* / _INFEASIBLE, *changes the working-set changes. */
-QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_t *flags, uint16_t *changes)
+/* The constrained first move for U* in g->qw.ustar (nu moves in the step's format, converted to
+ * the QP's in place) and u_prev = g->u_prev; *flags gets GEAR_STEP_FLAG_QP_* / _INFEASIBLE,
+ * *changes the working-set changes. Inlined into its one caller, gear_gpc_step_qp_ (one stack
+ * frame less on the step's deepest path). */
+/* The bounds of the first move in the step's format: [max(-u_max - u_prev, -du_max),
+ * min(u_max - u_prev, du_max)]; *lo > *hi when no move meets both limits. */
+static GEAR_ALWAYS_INLINE void qp_first_bounds(const gear_gpc_t *g, qacc_t *lo, qacc_t *hi)
 {
-    const unsigned nu = g->nu;
-    gear_gpc_qpws_t *w = &g->qw;
-    w->range = 0U;
-    *changes = 0U;
 #if GEAR_FIXED_POINT
     const int64_t umax = g->u_max;
     const int64_t dmax = g->du_max;
     const int64_t up = g->u_prev;
-    const int64_t hi0 = ((umax - up) < dmax) ? (umax - up) : dmax;
-    const int64_t lo0 = ((-umax - up) > -dmax) ? (-umax - up) : -dmax;
+#else
+    const gear_real_t umax = g->u_max;
+    const gear_real_t dmax = g->du_max;
+    const gear_real_t up = g->u_prev;
+#endif
+    *hi = ((umax - up) < dmax) ? (umax - up) : dmax;
+    *lo = ((-umax - up) > -dmax) ? (-umax - up) : -dmax;
+}
+
+/* The solve's set-up: the bounds in the QP's format, U* converted in place, and the answers
+ * that need no iteration. Returns true with *du and *flags set when done (infeasible, or U*
+ * feasible), else false with the start's working set in place (warm, ramp or cold). */
+GEAR_NOINLINE QP_FN static bool qp_setup(gear_gpc_t *g, gear_real_t *du, uint16_t *flags)
+{
+    const unsigned nu = g->nu;
+    gear_gpc_qpws_t *w = &g->qw;
+    gear_real_t *ustar = w->ustar;
+    w->range = 0U;
+    qacc_t lo0;
+    qacc_t hi0;
+    qp_first_bounds(g, &lo0, &hi0);
+#if GEAR_FIXED_POINT
+    const int64_t umax = g->u_max;
+    const int64_t dmax = g->du_max;
+    const int64_t up = g->u_prev;
     w->hi0 = (int32_t)qp_rsh(hi0, QP_SH);
     w->lo0 = (int32_t)qp_rsh(lo0, QP_SH);
     w->uhi = (int32_t)qp_rsh(umax - up, QP_SH); /* |u_prev| <= u_max + du_max <= 16 when used */
@@ -1381,13 +1418,14 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
         feasible = feasible && (ustar[i] <= dmax) && (ustar[i] >= -dmax) && (cum <= umax - up) && (cum >= -umax - up);
     }
     const int sat = (cum > -up) ? 1 : -1; /* the horizon's excess: above the u box's centre -u_prev */
-    for (unsigned i = 0U; i < nu; i++) { /* to the QP's format (ustar may be w->ustar) */
-        w->ustar[i] = (int32_t)qp_rsh(ustar[i], QP_SH);
+    for (unsigned i = 0U; i < nu; i++) { /* to the QP's format, in place */
+        ustar[i] = (int32_t)qp_rsh(ustar[i], QP_SH);
     }
     if (lo0 > hi0) {
         g->nw = 0U;
         *flags = GEAR_STEP_FLAG_INFEASIBLE | GEAR_STEP_FLAG_SATURATED;
-        return (up > 0) ? -g->du_max : g->du_max;
+        *du = (up > 0) ? -g->du_max : g->du_max;
+        return true;
     }
 #else
     const gear_real_t du0 = ustar[0];
@@ -1395,8 +1433,6 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
     const gear_real_t dmax = g->du_max;
     const gear_real_t uhi = g->u_max - up;
     const gear_real_t ulo = -g->u_max - up;
-    const gear_real_t hi0 = (uhi < dmax) ? uhi : dmax;
-    const gear_real_t lo0 = (ulo > -dmax) ? ulo : -dmax;
     w->hi0 = hi0;
     w->lo0 = lo0;
     w->uhi = uhi;
@@ -1405,14 +1441,13 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
     if (!(lo0 <= hi0)) {
         g->nw = 0U;
         *flags = GEAR_STEP_FLAG_INFEASIBLE | GEAR_STEP_FLAG_SATURATED;
-        return (up > (gear_real_t)0) ? -dmax : dmax;
+        *du = (up > (gear_real_t)0) ? -dmax : dmax;
+        return true;
     }
-    bool feasible = (ustar[0] <= hi0) && (ustar[0] >= lo0);
-    gear_real_t cum = ustar[0];
-    w->ustar[0] = ustar[0];
+    bool feasible = (du0 <= hi0) && (du0 >= lo0);
+    gear_real_t cum = du0;
     for (unsigned i = 1U; i < nu; i++) {
         const gear_real_t v = ustar[i];
-        w->ustar[i] = v;
         cum += v;
         feasible = feasible && (v <= dmax) && (v >= -dmax) && (cum <= uhi) && (cum >= ulo);
     }
@@ -1421,17 +1456,27 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
     if (feasible) {
         g->nw = 0U;
         *flags = 0U;
-        return du0;
+        *du = du0;
+        return true;
     }
     bool ok = (g->nw > 0U) && (g->qage < QP_AGE_MAX) && qp_start(g, g->bq);
     if (!ok) {
-        ok = qp_ramp(g, sat);
+        qp_ramp(g, sat);
+        ok = qp_start(g, g->bq); /* one after the other: their frames do not nest */
         g->qage = 0U;
         if (!ok) {
             g->nw = 0U; /* cold */
             w->mask = 0U;
         }
     }
+    return false;
+}
+
+/* The iterations from the start qp_setup left, at most g->qp_iter_max working-set changes
+ * (*changes). Returns true when capped; w->u holds the primal of the final multipliers. */
+GEAR_NOINLINE QP_FN static bool qp_iterate(gear_gpc_t *g, uint16_t *changes)
+{
+    gear_gpc_qpws_t *w = &g->qw;
     const uint16_t cap = g->qp_iter_max;
     uint16_t it = 0U;
     bool capped = false;
@@ -1443,11 +1488,8 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
             neg |= (w->mus[k] < 0) ? (1U << k) : 0U;
         }
         if (neg == 0U) {
-            /* dual feasible: take it, look for a violated row */
-            for (unsigned k = 0U; k < n; k++) {
-                w->mu[k] = w->mus[k];
-            }
-            qp_primal(g);
+            /* dual feasible: take it (the multipliers are w->mus now), look for a violated row */
+            qp_primal(g, w->mus);
             primal_ok = true;
             int sd = 1;
             qv_t viol = 0;
@@ -1482,7 +1524,7 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
             }
             it++;
             /* step from mu towards mus until the first negative one is zero: mu_k / (mu_k - mus_k) */
-            qv_t den[GEAR_GPC_NU_MAX];
+            qv_t *den = w->tmp;
             for (unsigned k = 0U; k < n; k++) {
 #if GEAR_FIXED_POINT
                 den[k] = qp_sat(w, (int64_t)w->mu[k] - w->mus[k], INT32_MAX); /* > 0 where mus_k < 0 <= mu_k */
@@ -1509,10 +1551,28 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
     }
     *changes = it;
     if (!primal_ok) {
-        qp_primal(g);
+        qp_primal(g, w->mu);
     }
+    return capped;
+}
+
+/* The constrained first move for U* in g->qw.ustar (nu moves in the step's format, converted to
+ * the QP's in place) and u_prev = g->u_prev; *flags gets GEAR_STEP_FLAG_QP_* / _INFEASIBLE,
+ * *changes the working-set changes. Set-up and iterations are functions of their own, called
+ * one after the other, so that their stack frames do not nest. */
+static GEAR_ALWAYS_INLINE gear_real_t gpc_qp(gear_gpc_t *g, uint16_t *flags, uint16_t *changes)
+{
+    gear_gpc_qpws_t *w = &g->qw;
+    gear_real_t du = 0;
+    *changes = 0U;
+    if (qp_setup(g, &du, flags)) {
+        return du;
+    }
+    bool capped = qp_iterate(g, changes);
     /* The first move: its exact bound when row 0 is in the working set, else U_0 clipped. */
-    gear_real_t du;
+    qacc_t lo0;
+    qacc_t hi0;
+    qp_first_bounds(g, &lo0, &hi0);
     if ((w->mask & 1U) != 0U) {
         unsigned k0 = 0U;
         while (g->ws[k0] != 0U) {
@@ -1533,18 +1593,20 @@ QP_FN static gear_real_t gpc_qp(gear_gpc_t *g, const gear_real_t *ustar, uint16_
     *flags = (uint16_t)((capped ? GEAR_STEP_FLAG_QP_CAPPED : 0U) | ((g->nw > 0U) ? GEAR_STEP_FLAG_QP_ACTIVE : 0U));
     return du;
 }
-
+/* sig == NULL (gear_gpc_qp_solve): U* is in g->qw.ustar already, du_unc is its first move. */
 QP_FN gear_real_t gear_gpc_step_qp_(gear_gpc_t *g, gear_real_t du_unc, const gear_real_t *sig, unsigned n,
                               gear_real_t u_applied)
 {
     gear_real_t *ustar = g->qw.ustar; /* the moves in the step's format; gpc_qp converts in place */
-    ustar[0] = du_unc;
-    for (unsigned i = 1U; i < g->nrows; i++) {
-        ustar[i] = gpc_row(g, i, sig, n);
+    if (sig != NULL) {
+        ustar[0] = du_unc;
+        for (unsigned i = 1U; i < g->nrows; i++) {
+            ustar[i] = gpc_row(g, i, sig, n);
+        }
     }
     uint16_t flags = 0U;
     uint16_t it = 0U;
-    const gear_real_t du = gpc_qp(g, ustar, &flags, &it);
+    const gear_real_t du = gpc_qp(g, &flags, &it);
 #if GEAR_FIXED_POINT
     const int32_t u = gear_add_sat(u_applied, du);
 #else
@@ -1627,14 +1689,19 @@ gear_real_t gear_gpc_qp_solve(gear_gpc_t *g, const gear_real_t *ustar, gear_real
         return 0;
     }
     g->u_prev = u_prev;
-    uint16_t fl = 0U;
-    uint16_t it = 0U;
-    const gear_real_t du = gpc_qp(g, ustar, &fl, &it);
+    for (unsigned i = 0U; i < g->nu; i++) {
+        g->qw.ustar[i] = ustar[i];
+    }
+    const gear_real_t du = gear_gpc_step_qp_(g, ustar[0], NULL, 0U, 0); /* u = 0 + du */
+    uint16_t fl = g->qp_flags;
+    if ((fl & GEAR_STEP_FLAG_INFEASIBLE) == 0U) {
+        fl = (uint16_t)(fl & ~GEAR_STEP_FLAG_SATURATED); /* the solve's flags only */
+    }
     if (flags != NULL) {
         *flags = fl;
     }
     if (iterations != NULL) {
-        *iterations = it;
+        *iterations = g->qp_iterations;
     }
     return du;
 }

@@ -376,8 +376,20 @@ static inline bool gear_num_is_finite(gear_real_t v)
     return true;
 }
 
-/* Host/init helpers (floating point: not for the step path). Saturating, NaN -> 0, +-Inf -> the format limits. */
-static inline gear_real_t gear_num_from_double(double v)
+/* Host/init helpers (floating point: not for the step path). Saturating, NaN -> 0, +-Inf -> the format limits.
+ * On ARMv6-M one out-of-line copy (gear_ctrl.c; soft double is long code there, and the image
+ * must fit 32 KiB), elsewhere inline. */
+#if defined(__ARM_ARCH_6M__)
+gear_real_t gear_num_from_double(double v);
+#define GEAR_NUM_FROM_DOUBLE_BODY 0
+#else
+#define GEAR_NUM_FROM_DOUBLE_BODY 1
+#endif
+#if GEAR_NUM_FROM_DOUBLE_BODY || defined(GEAR_NUM_DEFINE_FROM_DOUBLE)
+#if GEAR_NUM_FROM_DOUBLE_BODY
+static inline
+#endif
+gear_real_t gear_num_from_double(double v)
 {
     const double s = v * (double)((int64_t)1 << GEAR_Q_SIG);
     if (!(s >= -1e300 && s <= 1e300)) { /* NaN or +-Inf */
@@ -391,6 +403,7 @@ static inline gear_real_t gear_num_from_double(double v)
     }
     return (int32_t)((s >= 0.0) ? (s + 0.5) : (s - 0.5));
 }
+#endif
 
 static inline double gear_num_to_double(gear_real_t v) { return (double)v / (double)((int64_t)1 << GEAR_Q_SIG); }
 
