@@ -25,8 +25,14 @@ from test_arm_images import arm_images  # noqa: E402, F401  (the shared build fi
 # measurement (wrap-around) or a gross regression fails while normal work on the core does not.
 # They are NOT the issue's targets (40 / 60 / 2000 on M4, 4x on M0): bench_arm.py reports those.
 BOUND = {
-    "cortex-m4": {"gpc_unconstrained": 400, "smc": 600, "gpc_constrained": 60_000, "off": 200},
-    "cortex-m0": {"gpc_unconstrained": 1600, "smc": 2400, "gpc_constrained": 240_000, "off": 800},
+    "cortex-m4": {"gpc_unconstrained": 400, "smc": 600, "gpc_constrained": 60_000, "gpc_qp_cap": 60_000, "off": 200},
+    "cortex-m0": {
+        "gpc_unconstrained": 1600,
+        "smc": 2400,
+        "gpc_constrained": 240_000,
+        "gpc_qp_cap": 240_000,
+        "off": 800,
+    },
 }
 
 
@@ -46,10 +52,13 @@ def test_selftest_passes(selftests: dict[str, bench_arm.SelfTest], preset: str) 
     assert "SELFTEST PASS" in st.output
     assert set(st.results) == set(BOUND[st.cpu]), st.output
     for case, r in st.results.items():
-        assert r["steps"] >= 100
+        assert r["steps"] >= (1 if case == "gpc_qp_cap" else 100)
         assert r["mismatches"] == 0, f"{preset} {case}: outputs differ from the host build\n{st.output}"
         if st.numeric == "fixed":
             assert r["max_abs_err_e9"] == 0
+    # the capped step really is one: the QP stopped at its cap (the default, 10)
+    cap = st.results["gpc_qp_cap"]
+    assert cap["capped"] == 1 and cap["max_iterations"] == 10 and cap["qp_active_steps"] == 1, cap
 
 
 @pytest.mark.parametrize("preset", arm_size.QEMU_PRESETS)
@@ -97,6 +106,15 @@ def test_tick_deadline_monitoring(selftests: dict[str, bench_arm.SelfTest], pres
     # 23000 calls of a 1001-instruction function at 1 ns per instruction: 23.0 .. 23.5 ms.
     assert 23_000 <= t["max_us"] <= 23_500, t
     assert 2_000 <= t["last_us"] <= 2_100, t
+
+
+@pytest.mark.parametrize("preset", arm_size.QEMU_PRESETS)
+def test_double_comparisons_on_target(selftests: dict[str, bench_arm.SelfTest], preset: str) -> None:
+    """The image's double comparisons (on the M0 the core's own __aeabi_dcmp* helpers, which
+    replace libgcc's for flash) give IEEE 754's answers for every pair of a table with signed
+    zeros, subnormals, infinities and NaNs."""
+    d = selftests[preset].dcmp
+    assert d.get("pairs", 0) == 14 * 14 and d["mismatches"] == 0, d
 
 
 @pytest.mark.parametrize("preset", arm_size.QEMU_PRESETS)

@@ -20,15 +20,50 @@
 #endif
 
 
-#if defined(__ARM_ARCH_6M__) && defined(__GNUC__) && !defined(__clang__) && !defined(GEAR_LIBGCC_DSUB)
+#if defined(__ARM_ARCH_6M__) && defined(__GNUC__) && !defined(__clang__) && !defined(GEAR_LIBGCC_DOUBLE)
 /* Flash, Cortex-M0 only: ARMv6-M's libgcc implements the double subtraction the init code uses
  * as a separate 1.8 KB copy of its addition. a - b is exactly a + (-b) in IEEE 754 (the same
  * rounding; the sign of an exact zero is + in both for round to nearest), and -b flips the sign
  * bit, so this definition of the run-time ABI's helper (RTABI 4.1.2), linked before libgcc's,
- * gives the same bits in 40 bytes. -DGEAR_LIBGCC_DSUB keeps libgcc's. */
+ * gives the same bits in 40 bytes. -DGEAR_LIBGCC_DOUBLE keeps libgcc's (this helper and the
+ * comparisons below). */
 extern double __aeabi_dadd(double a, double b);
 double __aeabi_dsub(double a, double b);
 double __aeabi_dsub(double a, double b) { return __aeabi_dadd(a, -b); }
+
+/* Likewise the comparisons of the init code: libgcc's are a 460-byte pair (__ltdf2, __gedf2)
+ * behind the ABI's boolean helpers. IEEE 754 order from the bits: NaN (magnitude above
+ * infinity's) is unordered, +0 == -0, otherwise the sign-magnitude bits mapped to an unsigned
+ * key (negative: all bits flipped; positive: the sign bit set) are in the order of the values.
+ * The five helpers GCC calls (RTABI 4.1.2, table 5) are all defined here, so libgcc's member
+ * that holds them (_arm_cmpdf2.o, with __aeabi_cdcmp*) is never linked beside them. */
+__attribute__((noinline, optimize("Os"))) static int gear_dcmp(double a, double b)
+{
+    uint64_t x = 0U;
+    uint64_t y = 0U;
+    memcpy(&x, &a, sizeof x);
+    memcpy(&y, &b, sizeof y);
+    const uint64_t inf2 = 0xFFE0000000000000ULL; /* infinity's bits shifted left by one */
+    if (((x << 1) > inf2) || ((y << 1) > inf2)) {
+        return 2;
+    }
+    if (((x | y) << 1) == 0U) {
+        return 0;
+    }
+    x ^= (uint64_t)((int64_t)x >> 63) | 0x8000000000000000ULL;
+    y ^= (uint64_t)((int64_t)y >> 63) | 0x8000000000000000ULL;
+    return (x < y) ? -1 : ((x > y) ? 1 : 0);
+}
+int __aeabi_dcmpeq(double a, double b);
+int __aeabi_dcmplt(double a, double b);
+int __aeabi_dcmple(double a, double b);
+int __aeabi_dcmpge(double a, double b);
+int __aeabi_dcmpgt(double a, double b);
+int __aeabi_dcmpeq(double a, double b) { return gear_dcmp(a, b) == 0; }
+int __aeabi_dcmplt(double a, double b) { return gear_dcmp(a, b) == -1; }
+int __aeabi_dcmple(double a, double b) { return (unsigned)(gear_dcmp(a, b) + 1) <= 1U; }
+int __aeabi_dcmpge(double a, double b) { return (unsigned)gear_dcmp(a, b) <= 1U; }
+int __aeabi_dcmpgt(double a, double b) { return gear_dcmp(a, b) == 1; }
 #endif
 
 static bool gpc_in(double v, double lo, double hi) { return (v >= lo) && (v <= hi); }
@@ -80,7 +115,7 @@ GPC_INIT_FN void gear_gpc_default_cfg(gear_gpc_cfg_t *cfg)
     cfg->u_max = 4.0;
     cfg->du_max = 4.0;
     cfg->constrained = 0U;
-    cfg->qp_iter_max = 16U;
+    cfg->qp_iter_max = 10U; /* the closed loop needs at most 9 (tests/test_core_qp_oracle.py) */
 }
 
 /* Records the first refused parameter in *issue (may be NULL) and returns code. */
@@ -1129,32 +1164,51 @@ QP_FN static void qp_add(gear_gpc_t *g, unsigned c, int sd, qv_t viol, qv_t q, q
     qp_aged(g);
 }
 
-/* Drops working-set entry j (its multiplier is zero): B = B_{-j} - B_{-j,j} B_{j,-j} / B_jj and
- * the working set's optimum mus_{-j} - B_{-j,j} mus_j / B_jj; the last entry moves to j. */
-QP_FN static void qp_drop(gear_gpc_t *g, unsigned j)
+/* Drops working-set entry j (its multiplier is zero): B = B_{-j} - rho B_{j,-j}, rho =
+ * B_{-j,j} / B_jj, and the working set's optimum mus_{-j} - rho mus_j; the last entry moves to j.
+ * with_beta (a dependent step): also beta = B D_Wc of the constraint c being taken in, for the
+ * reduced set, by the same rank-1 step, beta_{-j} - rho beta_j, and the growth of c's pivot q,
+ * beta_j^2 / B_jj (in D's format), is returned (0 otherwise): no second O(|W|^2) product.
+ * w->u is scratch: the caller forms the primal again. */
+QP_FN static qv_t qp_drop(gear_gpc_t *g, unsigned j, bool with_beta)
 {
     gear_gpc_qpws_t *w = &g->qw;
     const unsigned n = g->nw;
     gear_qm_t *t = g->bq;
-    qv_t *bj = w->tmp;   /* column j of B */
-    qv_t *rho = w->beta; /* column j / B_jj (beta is not in use during a drop) */
+    qv_t *bj = w->tmp; /* column j of B */
+    qv_t *rho = w->u;  /* column j / B_jj */
+    qv_t dq = 0;
     for (unsigned a = 0U; a < n; a++) {
         bj[a] = (a <= j) ? t[QP_ROW(j) + a] : t[QP_ROW(a) + j];
     }
     const qv_t bjj = t[QP_ROW(j) + j];
     const qv_t mj = w->mus[j];
+    const qv_t betaj = w->beta[j];
 #if GEAR_FIXED_POINT
     unsigned e = 0U;
     const int32_t m = (int32_t)qp_recip((uint32_t)((bjj > 0) ? bjj : 1), &e); /* 1/B_jj = m 2^-(e - b_shift) */
     for (unsigned a = 0U; a < n; a++) {
         rho[a] = qp_sat(w, qp_shift(qp_mul(bj[a], m), (int)e - (int)QP_LQ), QP_CLAMP); /* Q27 */
         w->mus[a] = qp_fms(w, w->mus[a], rho[a], mj, QP_LQ, QP_CLAMP);
+        if (with_beta) {
+            w->beta[a] = qp_fms(w, w->beta[a], rho[a], betaj, QP_LQ, QP_CLAMP);
+        }
+    }
+    if (with_beta) { /* beta_j / B_jj in Q27, times beta_j: Q54, to D's format */
+        const int32_t bq = qp_sat(w, qp_shift(qp_mul(betaj, m), (int)e - (int)g->b_shift), QP_CLAMP);
+        dq = qp_sat(w, qp_shift(qp_mul(betaj, bq), 2 * (int)QP_LQ - (int)g->d_shift), QP_CLAMP);
     }
 #else
     const gear_real_t ib = (gear_real_t)1 / bjj;
     for (unsigned a = 0U; a < n; a++) {
         rho[a] = bj[a] * ib;
         w->mus[a] = GEAR_FMA(-rho[a], mj, w->mus[a]);
+        if (with_beta) {
+            w->beta[a] = GEAR_FMA(-rho[a], betaj, w->beta[a]);
+        }
+    }
+    if (with_beta) {
+        dq = betaj * betaj * ib;
     }
 #endif
     for (unsigned a = 0U; a < n; a++) {
@@ -1184,9 +1238,11 @@ QP_FN static void qp_drop(gear_gpc_t *g, unsigned j)
         g->side[j] = g->side[l];
         w->mu[j] = w->mu[l];
         w->mus[j] = w->mus[l];
+        w->beta[j] = w->beta[l];
     }
     g->nw = (uint8_t)l;
     qp_aged(g);
+    return dq;
 }
 
 /* The ratio test: among the k < n with num_k >= 0 and den_k > 0 selected by ok (bit k), the
@@ -1226,9 +1282,11 @@ QP_FN static unsigned qp_ratio_test(gear_gpc_qpws_t *w, const qv_t *num, const q
 /* The dependent case: a_c (side sd) is a combination of the working set's rows (q below 2^-10
  * D_cc; beta its coefficients). Moving the multipliers along (-beta, +1) leaves the primal
  * unchanged and raises the dual objective; step until a multiplier of the working set reaches
- * zero, drop that constraint and add c with the multiplier reached. Returns false when nothing
- * blocks (the QP would be infeasible, which the up-front test excludes up to rounding). */
-QP_FN static bool qp_dependent(gear_gpc_t *g, unsigned c, int sd, qv_t viol)
+ * zero, drop that constraint and add c with the multiplier reached. The drop's rank-1 step of
+ * B also gives beta and the pivot q (q0 from the full set) for the reduced set, so nothing is
+ * re-formed. Returns false when nothing blocks (the QP would be infeasible, which the up-front
+ * test excludes up to rounding). */
+QP_FN static bool qp_dependent(gear_gpc_t *g, unsigned c, int sd, qv_t viol, qv_t q0)
 {
     gear_gpc_qpws_t *w = &g->qw;
     const unsigned n = g->nw;
@@ -1252,8 +1310,12 @@ QP_FN static bool qp_dependent(gear_gpc_t *g, unsigned c, int sd, qv_t viol)
     }
     w->mu[jb] = 0;
     w->mus[jb] = 0;
-    qp_drop(g, jb);
-    const qv_t q = qp_beta(g, c, sd);
+    const qv_t dqv = qp_drop(g, jb, true); /* and beta for the reduced set */
+#if GEAR_FIXED_POINT
+    const qv_t q = qp_sat(w, (int64_t)q0 + dqv, QP_CLAMP);
+#else
+    const qv_t q = q0 + dqv;
+#endif
     if (!qp_indep(g, c, q)) {
         return false;
     }
@@ -1511,7 +1573,8 @@ GEAR_NOINLINE QP_FN static bool qp_iterate(gear_gpc_t *g, uint16_t *changes)
                     break;
                 }
                 it++; /* a drop and an add */
-                if (!qp_dependent(g, c, sd, viol)) {
+                primal_ok = false; /* the dependent step uses w->u as scratch */
+                if (!qp_dependent(g, c, sd, viol, q)) {
                     capped = true;
                     break;
                 }
@@ -1545,7 +1608,7 @@ GEAR_NOINLINE QP_FN static bool qp_iterate(gear_gpc_t *g, uint16_t *changes)
             }
 #endif
             w->mu[jb] = 0;
-            qp_drop(g, jb);
+            (void)qp_drop(g, jb, false);
             primal_ok = false;
         }
     }

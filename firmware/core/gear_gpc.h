@@ -207,7 +207,9 @@ typedef struct {
 
 /* Fills cfg with the defaults: exact ZOH model at Ts = 0.01 (a = [1, -1.99821827, 0.99820162],
  * b = [0.00999103, -0.00999103]), d = 0, N1 = d+1, N2 = 20, Nu = 5, lambda = 0.1, x_gain = 0.2,
- * unconstrained, u_max = 4 (torque frame range), du_max = 4, qp_iter_max = 16. */
+ * unconstrained, u_max = 4 (torque frame range), du_max = 4, qp_iter_max = 10 (the tight closed
+ * loop needs at most 9 working-set changes, random states beyond 10 in 0.04 %: the cap bounds the
+ * worst case, tests/test_core_qp_oracle.py). */
 void gear_gpc_default_cfg(gear_gpc_cfg_t *cfg);
 
 /* Validates cfg and computes the design in double. Returns 0, -GEAR_EINVAL (cfg out of range),

@@ -32,11 +32,14 @@ CHIP = {"cortex-m4": ("STM32F405", 168_000_000), "cortex-m0": ("STM32F072", 48_0
 CHIP_ALT = {"cortex-m0": ("nRF51822", 16_000_000)}
 PERIOD_S = 0.01
 # Issue 10's targets (instructions per step; constrained: worst step): (cpu, numeric) -> case -> target
+# gpc_qp_cap: the constrained GPC's step whose QP its cap stops (the worst case the cap allows);
+# gpc_constrained: the worst step of the closed-loop vector.
 TARGETS = {
-    ("cortex-m4", "float"): {"gpc_unconstrained": 40, "smc": 40, "gpc_constrained": 2000, "off": 0},
-    ("cortex-m4", "fixed"): {"gpc_unconstrained": 40, "smc": 60, "gpc_constrained": 3400, "off": 0},
-    ("cortex-m0", "fixed"): {"gpc_unconstrained": 160, "smc": 240, "gpc_constrained": 8000, "off": 0},
+    ("cortex-m4", "float"): {"gpc_unconstrained": 40, "smc": 40, "gpc_constrained": 2000, "gpc_qp_cap": 2000, "off": 0},
+    ("cortex-m4", "fixed"): {"gpc_unconstrained": 40, "smc": 60, "gpc_constrained": 3400, "gpc_qp_cap": 3400, "off": 0},
+    ("cortex-m0", "fixed"): {"gpc_unconstrained": 160, "smc": 240, "gpc_constrained": 8000, "gpc_qp_cap": 8000, "off": 0},
 }
+WORST_CASES = ("gpc_constrained", "gpc_qp_cap")  # targets on the worst step, the others on the mean
 _KV = re.compile(r"(\w+)=(\S+)")
 
 
@@ -55,6 +58,7 @@ class SelfTest:
     sizeof_ctrl: int = 0
     tick: dict[str, int] = field(default_factory=dict)
     app: dict[str, int] = field(default_factory=dict)
+    dcmp: dict[str, int] = field(default_factory=dict)
 
 
 def _kv(line: str) -> dict[str, str]:
@@ -96,6 +100,8 @@ def run_selftest(img: arm_size.Image, timeout_s: float = 60.0) -> SelfTest:
             st.app = {k: int(v) for k, v in kv.items()}
         elif line.startswith("TICK"):
             st.tick = {k: int(v) for k, v in kv.items()}
+        elif line.startswith("DCMP"):
+            st.dcmp = {k: int(v) for k, v in kv.items()}
         elif line.startswith("STACK"):
             st.stack_used, st.stack_size = int(kv["used"]), int(kv["size"])
     return st
@@ -119,9 +125,7 @@ def summarise(st: SelfTest) -> list[dict[str, object]]:
                 "qp_iterations_max": r["max_iterations"],
                 "target_insn": target,
                 # the unconstrained laws' targets are means, the constrained one a worst case
-                "meets_target": None
-                if case == "off"
-                else ((worst if case == "gpc_constrained" else mean) <= target),
+                "meets_target": None if case == "off" else ((worst if case in WORST_CASES else mean) <= target),
                 "chip": chip,
                 "chip_hz": hz,
                 "budget_share_max_percent": 100 * worst / hz / PERIOD_S,

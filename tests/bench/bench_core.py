@@ -1,13 +1,17 @@
 """Benchmark of the control core's step: ns per step and instructions (valgrind callgrind).
 
 Runs firmware/core/bench/bench_core_{float,fixed} (built by the host CMake build) for the cases
-gpc (unconstrained GPC), gpc_qp_worst (constrained GPC, the QP exhausting its sweep budget from a
-cold start on every counted step) and smc. Prints a table and writes DIR/bench_core.json.
+gpc (unconstrained GPC), smc, gpc_qp_loop (the constrained GPC with tight limits, u_max = 0.05,
+du_max = 0.002, warm-started from step to step: the typical step) and gpc_qp_cap (the same
+controller in a state whose QP needs more working-set changes than the default cap, restored
+before every counted step: each counted step is a capped one, the worst case the cap allows).
+Prints a table and writes DIR/bench_core.json.
 
 Instructions: callgrind with --toggle-collect=gear_ctrl_step counts only inside the interface
-step (input checks, dispatch, controller); Ir / N is the count per step, repeatable to the
-instruction. The controllers are inlined into gear_ctrl_step, so that is the figure; for the
-constrained GPC the QP part (gear_gpc_step_qp_, inclusive) is also given.
+step; Ir / N is the count per step, repeatable to the instruction. These are x86-64
+instructions of the host build (the float build calls libm's fmaf for GEAR_FMA there): the
+Cortex-M figures are tests/bench/bench_arm.py's. The cost of one working-set change is the
+capped step at two caps, differenced.
 ns: CLOCK_MONOTONIC over N steps, best of 5 runs (machine dependent).
 
 Usage: python tests/bench/bench_core.py --out DIR [--build BUILD]
@@ -26,11 +30,11 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-CASES = ("gpc", "gpc_qp_worst", "smc")
-TARGETS = {"gpc": 60, "gpc_qp_worst": 3000, "smc": 60}
-# The controllers' step paths are inlined into gear_ctrl_step (firmware/core/gear_step_inl.h);
-# only the constrained rest of a GPC step is a function of its own.
-FUNCS = {"gpc_qp_worst": "gear_gpc_step_qp_"}
+CASES = ("gpc", "smc", "gpc_qp_loop", "gpc_qp_cap")
+# The QP part of a constrained step: gear_gpc_step_qp_ (inclusive), the rest is the law's first
+# row and the interface.
+FUNCS = {"gpc_qp_loop": "gear_gpc_step_qp_", "gpc_qp_cap": "gear_gpc_step_qp_"}
+SLOW = {"gpc_qp_loop": 20, "gpc_qp_cap": 200}  # fewer timed steps for the expensive cases
 N_TIME = 2_000_000
 N_CG = 10_000
 
@@ -84,53 +88,53 @@ def main() -> int:
             return 2
         for case in CASES:
             best = min(
-                (run_json(exe, case, N_TIME // (50 if case == "gpc_qp_worst" else 1)) for _ in range(5)),
+                (run_json(exe, case, N_TIME // SLOW.get(case, 1)) for _ in range(5)),
                 key=lambda r: r["ns_per_step_incl_loop"],
             )
-            ir_ctrl = callgrind(exe, case, N_CG, "gear_ctrl_step")
-            ir_fn = callgrind(exe, case, N_CG, FUNCS[case]) if case in FUNCS else None
+            ncg = N_CG // (10 if case == "gpc_qp_cap" else 1)
+            ir_ctrl = callgrind(exe, case, ncg, "gear_ctrl_step")
+            ir_fn = callgrind(exe, case, ncg, FUNCS[case]) if case in FUNCS else None
             row = {
                 "variant": variant,
                 "case": case,
                 "ns_per_step": round(best["ns_per_step_incl_loop"], 2),
                 "instructions_per_step_gear_ctrl_step": round(ir_ctrl, 1),
                 "instructions_per_step_qp_part": None if ir_fn is None else round(ir_fn, 1),
-                "target_instructions": TARGETS[case],
-                "qp_sweeps": best["max_iterations"],
+                "qp_changes_max": best["max_iterations"],
+                "qp_changes_mean": best["mean_iterations"],
                 "qp_iter_max": best["qp_iter_max"],
             }
             results.append(row)
             sizes[variant] = {
                 k: best[k] for k in ("sizeof_gear_ctrl_t", "sizeof_gear_gpc_t", "sizeof_gear_smc_t")
             }
-        # cost per QP sweep: the worst case at budgets 1 and 12, differenced
-        one = callgrind(exe, "gpc_qp_worst", N_CG // 10, "gear_ctrl_step", ("1",))
-        twelve = callgrind(exe, "gpc_qp_worst", N_CG // 10, "gear_ctrl_step", ("12",))
-        per_sweep = (twelve - one) / 11
-        budget = int((3000 - (one - per_sweep)) // per_sweep)
+        # the cost of one working-set change: the capped step at caps 1 and the default, differenced
+        cap = next(r["qp_iter_max"] for r in results if r["variant"] == variant and r["case"] == "gpc_qp_cap")
+        one = callgrind(exe, "gpc_qp_cap", N_CG // 10, "gear_ctrl_step", ("1",))
+        full = callgrind(exe, "gpc_qp_cap", N_CG // 10, "gear_ctrl_step", (str(cap),))
+        per_change = (full - one) / (cap - 1)
         results.append(
             {
                 "variant": variant,
-                "case": "qp_sweep_cost",
-                "instructions_per_sweep": round(per_sweep, 1),
-                "instructions_fixed_part": round(one - per_sweep, 1),
-                "largest_budget_within_3000": budget,
+                "case": "qp_change_cost",
+                "cap": cap,
+                "instructions_per_change": round(per_change, 1),
+                "instructions_fixed_part": round(one - per_change, 1),
             }
         )
-    print(f"{'variant':7} {'case':13} {'ns/step':>8} {'Ir ctrl_step':>13} {'Ir QP part':>11} {'target':>7}")
+    print(f"{'variant':7} {'case':12} {'ns/step':>8} {'Ir ctrl_step':>13} {'Ir QP part':>11} {'changes':>8}")
     for r in results:
-        if r["case"] == "qp_sweep_cost":
+        if r["case"] == "qp_change_cost":
             print(
-                f"{r['variant']:7} QP: {r['instructions_per_sweep']:.0f} instructions per sweep + "
-                f"{r['instructions_fixed_part']:.0f} fixed; largest budget within 3000: "
-                f"{r['largest_budget_within_3000']}"
+                f"{r['variant']:7} QP: {r['instructions_per_change']:.0f} instructions per working-set change + "
+                f"{r['instructions_fixed_part']:.0f} fixed (cap {r['cap']})"
             )
             continue
         qp = r["instructions_per_step_qp_part"]
         print(
-            f"{r['variant']:7} {r['case']:13} {r['ns_per_step']:8.1f} "
+            f"{r['variant']:7} {r['case']:12} {r['ns_per_step']:8.1f} "
             f"{r['instructions_per_step_gear_ctrl_step']:13.1f} "
-            f"{'-' if qp is None else f'{qp:.1f}':>11} {r['target_instructions']:7d}"
+            f"{'-' if qp is None else f'{qp:.1f}':>11} {r['qp_changes_max']:8d}"
         )
     for v, s in sizes.items():
         print(

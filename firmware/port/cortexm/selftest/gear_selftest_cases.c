@@ -37,3 +37,11 @@ void gear_selftest_case_cfg(unsigned index, gear_ctrl_cfg_t *cfg)
         cfg->gpc.du_max = 0.002;
     }
 }
+
+void gear_selftest_cap_state(gear_ctrl_t *c, const int32_t state[GEAR_VEC_CAP_STATE])
+{
+    c->gpc.y_prev = gear_num_from_raw(state[GEAR_VEC_CAP_Y_PREV]);
+    c->gpc.u_prev = gear_num_from_raw(state[GEAR_VEC_CAP_U_PREV]);
+    c->gpc.dyh[0] = gear_num_from_raw(state[GEAR_VEC_CAP_DY]);
+    c->gpc.nw = 0U; /* no warm start: the ramp start, then cold */
+}

@@ -23,6 +23,22 @@ typedef struct {
 /* Inputs of one step as CAN raw counts (1e-5), converted with gear_num_from_raw on both sides. */
 enum { GEAR_VEC_X = 0, GEAR_VEC_Y = 1, GEAR_VEC_W = 2, GEAR_VEC_U_APPLIED = 3, GEAR_VEC_INPUTS = 4 };
 
+/* The capped step (the constrained case's worst case at its cap): the constrained controller
+ * after GEAR_VEC_CAP_PRIME steps of its vector, its history set to these raw counts and its
+ * working set emptied, then one step on these inputs whose QP needs more working-set changes
+ * than the cap. Found by the host generator's search (tools/gear_vectors_host.c). */
+enum {
+    GEAR_VEC_CAP_Y_PREV = 0,
+    GEAR_VEC_CAP_U_PREV = 1,
+    GEAR_VEC_CAP_DY = 2,
+    GEAR_VEC_CAP_IN = 3, /* then GEAR_VEC_INPUTS inputs */
+    GEAR_VEC_CAP_STATE = GEAR_VEC_CAP_IN + GEAR_VEC_INPUTS
+};
+#define GEAR_VEC_CAP_PRIME 4
+
+/* Sets up c (the constrained case, initialised and primed) for the capped step from state. */
+void gear_selftest_cap_state(gear_ctrl_t *c, const int32_t state[GEAR_VEC_CAP_STATE]);
+
 const char *gear_selftest_case_name(unsigned index);
 /* Fills cfg for case index (< GEAR_ST_CASES): the core's defaults, mode GPC or SMC, and for the
  * constrained case tight limits so the QP is active on many steps (the worst case is measured). */

@@ -139,8 +139,10 @@ static void calibrate(void)
 }
 
 /* Exact instructions (x100) of one step from the state in `snapshot`: REPEAT replays of the
- * step from a copy of the snapshot, minus REPEAT replays around the empty function. */
-static uint32_t measure_from_snapshot(const gear_ctrl_in_t *in)
+ * step from a copy of the snapshot, minus REPEAT replays around the empty function. Inlined into
+ * each caller: the static stack bound (tests/bench/arm_size.py) takes an indirect call as a call
+ * of any function not yet on the path, so an out-of-line copy would look recursive. */
+static inline __attribute__((always_inline)) uint32_t measure_from_snapshot(const gear_ctrl_in_t *in)
 {
     gear_ctrl_out_t out;
     stepper_t volatile fns[2] = {gear_ctrl_step, gear_st_dummy};
@@ -313,6 +315,88 @@ static void run_case(unsigned k)
     }
 }
 
+/* The constrained case's worst step at its cap (gear_selftest_cases.h: the capped step the host
+ * generator found): checked against the host build like every step, and measured exactly from
+ * its snapshot. Reported as case gpc_qp_cap with one step. */
+static void run_cap(void)
+{
+    int rc = init_case(GEAR_ST_GPC_CON);
+    for (uint32_t i = 0u; (rc == 0) && (i < GEAR_VEC_CAP_PRIME); i++) {
+        gear_ctrl_in_t in;
+        gear_ctrl_out_t out;
+        to_input(gear_vec_inputs[GEAR_ST_GPC_CON][i], &in);
+        rc = gear_ctrl_step(&ctrl, &in, &out);
+    }
+    if (rc != 0) {
+        gear_semihost_puts("ERROR the capped step's set-up failed\n");
+        failures++;
+        return;
+    }
+    gear_selftest_cap_state(&ctrl, gear_vec_cap_state);
+    snapshot = ctrl;
+    gear_ctrl_in_t in;
+    gear_ctrl_out_t out;
+    to_input(&gear_vec_cap_state[GEAR_VEC_CAP_IN], &in);
+    float err = 0.0f;
+    const int src = gear_ctrl_step(&ctrl, &in, &out);
+    const uint32_t mismatches = ((src != 0) || !output_matches(&out, &gear_vec_cap_expect, &err)) ? 1u : 0u;
+    const uint32_t x100 = measure_from_snapshot(&in);
+    gear_semihost_puts("RESULT case=gpc_qp_cap numeric=");
+    gear_semihost_puts(GEAR_FIXED_POINT ? "fixed" : "float");
+    put_kv_u("steps", 1u);
+    put_kv_u("mismatches", mismatches);
+    put_kv_u("first_mismatch", 0u);
+    put_kv_u("max_abs_err_e9", (uint32_t)(err * 1e9f));
+    put_kv_u("qp_active_steps", ((out.flags & GEAR_FLAG_QP_ACTIVE) != 0u) ? 1u : 0u);
+    put_kv_u("max_iterations", out.iterations);
+    put_kv_u("capped", ((out.flags & GEAR_FLAG_QP_CAPPED) != 0u) ? 1u : 0u);
+    put_kv_u("insn_mean_x100", x100);
+    put_kv_u("insn_max_x100", x100);
+    put_kv_u("insn_max_step", 0u);
+    put_kv_u("init_insn", 0u);
+    gear_semihost_puts("\n");
+    if (mismatches != 0u) {
+        failures++;
+    }
+}
+
+/* The image's double comparisons (init code; on ARMv6-M the core's own __aeabi_dcmp* helpers,
+ * gear_gpc.c) against the order of a table: every pair of the values below, each of <, <=, >=,
+ * >, == and !=, read through volatile so the compiler calls the helpers. rank: the order (equal
+ * ranks are equal values, -0 and +0), -1 for NaN, which compares false (!= true) with anything. */
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wfloat-equal" /* exact equality is what is tested */
+static void dcmp_test(void)
+{
+    static const double v[] = {-1.0 / 0.0, -1e300, -1.0, -0x1p-1074, -0.0, 0.0, 0x1p-1074, 0x1p-1022,
+                               1.0, 1.0 + 0x1p-52, 1e300, 1.0 / 0.0, 0.0 / 0.0, -(0.0 / 0.0)};
+    static const int rank[] = {0, 1, 2, 3, 4, 4, 5, 6, 7, 8, 9, 10, -1, -1};
+    const unsigned n = (unsigned)(sizeof rank / sizeof rank[0]);
+    uint32_t bad = 0u;
+    for (unsigned i = 0u; i < n; i++) {
+        for (unsigned j = 0u; j < n; j++) {
+            const double a = *(const volatile double *)&v[i]; /* v itself in flash */
+            const double b = *(const volatile double *)&v[j];
+            const bool ord = (rank[i] >= 0) && (rank[j] >= 0);
+            const unsigned got = (unsigned)(a < b) | ((unsigned)(a <= b) << 1) | ((unsigned)(a >= b) << 2) |
+                                 ((unsigned)(a > b) << 3) | ((unsigned)(a == b) << 4) | ((unsigned)(a != b) << 5);
+            const unsigned want = !ord ? (1u << 5)
+                                       : ((unsigned)(rank[i] < rank[j]) | ((unsigned)(rank[i] <= rank[j]) << 1) |
+                                          ((unsigned)(rank[i] >= rank[j]) << 2) | ((unsigned)(rank[i] > rank[j]) << 3) |
+                                          ((unsigned)(rank[i] == rank[j]) << 4) | ((unsigned)(rank[i] != rank[j]) << 5));
+            bad += (got != want) ? 1u : 0u;
+        }
+    }
+    gear_semihost_puts("DCMP");
+    put_kv_u("pairs", n * n);
+    put_kv_u("mismatches", bad);
+    gear_semihost_puts("\n");
+    if (bad != 0u) {
+        failures++;
+    }
+}
+#pragma GCC diagnostic pop
+
 /* About us microseconds of virtual time (1 ns per instruction): calls of the 1001-instruction
  * function plus a few instructions of loop each. */
 static void busy_us(uint32_t us)
@@ -449,8 +533,10 @@ int main(void)
     for (unsigned k = 0u; k < GEAR_ST_CASES; k++) {
         run_case(k);
     }
+    run_cap();
     app_test();
     tick_test();
+    dcmp_test();
     gear_semihost_puts("STACK");
     put_kv_u("used", gear_stack_used_bytes());
     put_kv_u("size", gear_stack_size_bytes());

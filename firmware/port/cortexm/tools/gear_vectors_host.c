@@ -10,9 +10,11 @@
  *       WARMUP samples open loop onto the chaotic attractor, then STEPS samples in closed loop
  *       with this build's controller. The inputs are quantised like the CAN frames: x, y, u in
  *       counts of 1e-5; u_applied is the last torque frame's value (held over the sample).
- *       Writes the inputs (text and C header) and this build's expected outputs.
+ *       Writes the inputs (text and C header) and this build's expected outputs; then searches
+ *       the constrained case's capped step (find_cap_state) and writes it and its output too.
  *   gear_vectors_host replay INPUTS_TXT EXPECT_H
- *       Runs this build's controller on recorded inputs and writes its expected outputs.
+ *       Runs this build's controller on recorded inputs (and the capped step) and writes its
+ *       expected outputs.
  */
 #include <math.h>
 #include <stdio.h>
@@ -27,6 +29,8 @@
 
 static int32_t inputs[GEAR_ST_CASES][MAX_STEPS][GEAR_VEC_INPUTS];
 static gear_vec_expect_t expect[GEAR_ST_CASES][MAX_STEPS];
+static int32_t cap_state[GEAR_VEC_CAP_STATE];
+static gear_vec_expect_t cap_expect;
 
 static const double EPS = 0.01, F_M = 1.0, OMEGA_E = 0.5, MU = 9.0, F_E = 30.0, K3 = 0.1667, TS = 0.01;
 
@@ -140,6 +144,58 @@ static int simulate(int warmup, int steps)
     return 0;
 }
 
+/* The constrained case primed by its first GEAR_VEC_CAP_PRIME steps, then the capped step from
+ * cap_state; its output into cap_expect. Returns 0, or 1 when the step failed. */
+static int cap_step(gear_ctrl_t *c)
+{
+    if (init_case(GEAR_ST_GPC_CON, c) != 0) {
+        return 1;
+    }
+    for (int i = 0; i < GEAR_VEC_CAP_PRIME; i++) {
+        gear_vec_expect_t e;
+        if (step(c, inputs[GEAR_ST_GPC_CON][i], &e, NULL) != 0) {
+            return 1;
+        }
+    }
+    gear_selftest_cap_state(c, cap_state);
+    return step(c, &cap_state[GEAR_VEC_CAP_IN], &cap_expect, NULL) != 0;
+}
+
+/* A deterministic search (32-bit LCG) over random histories and inputs on the attractor's
+ * scale, in counts, for a step whose QP the cap stops (GEAR_FLAG_QP_CAPPED at qp_iter_max
+ * changes): the worst case the cap allows. */
+static int find_cap_state(void)
+{
+    static gear_ctrl_t c;
+    gear_ctrl_cfg_t cfg;
+    gear_selftest_case_cfg(GEAR_ST_GPC_CON, &cfg);
+    const double reach = cfg.gpc.u_max + cfg.gpc.du_max;
+    uint32_t s = 20240610u;
+    for (long tries = 0; tries < 2000000L; tries++) {
+        double r[7];
+        for (int j = 0; j < 7; j++) {
+            s = s * 1664525u + 1013904223u;
+            r[j] = (double)(s >> 8) / 16777216.0 * 2.0 - 1.0; /* [-1, 1) */
+        }
+        cap_state[GEAR_VEC_CAP_Y_PREV] = (int32_t)lround(0.5 * r[0] * GEAR_RAW_PER_UNIT);
+        cap_state[GEAR_VEC_CAP_U_PREV] = (int32_t)lround(reach * r[1] * GEAR_RAW_PER_UNIT);
+        cap_state[GEAR_VEC_CAP_DY] = (int32_t)lround(0.01 * r[2] * GEAR_RAW_PER_UNIT);
+        int32_t *in = &cap_state[GEAR_VEC_CAP_IN];
+        in[GEAR_VEC_X] = (int32_t)lround(2.0 * r[3] * GEAR_RAW_PER_UNIT);
+        in[GEAR_VEC_Y] = cap_state[GEAR_VEC_CAP_Y_PREV] + (int32_t)lround(0.01 * r[4] * GEAR_RAW_PER_UNIT);
+        in[GEAR_VEC_W] = 0;
+        in[GEAR_VEC_U_APPLIED] = cap_state[GEAR_VEC_CAP_U_PREV] + (int32_t)lround(0.002 * r[5] * GEAR_RAW_PER_UNIT);
+        if (cap_step(&c) != 0) {
+            return 1;
+        }
+        if (((cap_expect.flags & GEAR_FLAG_QP_CAPPED) != 0u) && (cap_expect.iterations >= cfg.gpc.qp_iter_max)) {
+            return 0;
+        }
+    }
+    fprintf(stderr, "gear_vectors_host: no capped step found\n");
+    return 1;
+}
+
 static int replay(int steps)
 {
     for (unsigned k = 0; k < GEAR_ST_CASES; k++) {
@@ -170,6 +226,9 @@ static int write_inputs_txt(const char *path, int steps)
             fprintf(f, "%ld %ld %ld %ld\n", (long)in[0], (long)in[1], (long)in[2], (long)in[3]);
         }
     }
+    for (int j = 0; j < GEAR_VEC_CAP_STATE; j++) {
+        fprintf(f, "%ld%c", (long)cap_state[j], (j + 1 < GEAR_VEC_CAP_STATE) ? ' ' : '\n');
+    }
     return fclose(f) != 0;
 }
 
@@ -196,6 +255,14 @@ static int read_inputs_txt(const char *path, int *steps)
             }
         }
     }
+    for (int j = 0; j < GEAR_VEC_CAP_STATE; j++) {
+        long v;
+        if (fscanf(f, "%ld", &v) != 1) {
+            fclose(f);
+            return 1;
+        }
+        cap_state[j] = (int32_t)v;
+    }
     fclose(f);
     return 0;
 }
@@ -219,6 +286,10 @@ static int write_inputs_h(const char *path, int steps)
         fprintf(f, "},\n");
     }
     fprintf(f, "};\n");
+    fprintf(f, "static const int32_t gear_vec_cap_state[GEAR_VEC_CAP_STATE] = {");
+    for (int j = 0; j < GEAR_VEC_CAP_STATE; j++) {
+        fprintf(f, "%ld%s", (long)cap_state[j], (j + 1 < GEAR_VEC_CAP_STATE) ? ", " : "};\n");
+    }
     return fclose(f) != 0;
 }
 
@@ -242,6 +313,8 @@ static int write_expect_h(const char *path, int steps)
         fprintf(f, "},\n");
     }
     fprintf(f, "};\n");
+    fprintf(f, "static const gear_vec_expect_t gear_vec_cap_expect = {0x%08lxu, %u, %u};\n",
+            (unsigned long)cap_expect.u_bits, (unsigned)cap_expect.flags, (unsigned)cap_expect.iterations);
     return fclose(f) != 0;
 }
 
@@ -254,7 +327,7 @@ int main(int argc, char **argv)
             fprintf(stderr, "gear_vectors_host: bad WARMUP/STEPS\n");
             return 2;
         }
-        if (simulate(warmup, steps) != 0) {
+        if ((simulate(warmup, steps) != 0) || (find_cap_state() != 0)) {
             return 1;
         }
         return write_inputs_txt(argv[4], steps) || write_inputs_h(argv[5], steps) || write_expect_h(argv[6], steps);
@@ -265,7 +338,8 @@ int main(int argc, char **argv)
             fprintf(stderr, "gear_vectors_host: cannot read %s\n", argv[2]);
             return 1;
         }
-        return replay(steps) || write_expect_h(argv[3], steps);
+        static gear_ctrl_t c;
+        return replay(steps) || cap_step(&c) || write_expect_h(argv[3], steps);
     }
     fprintf(stderr, "usage: %s sim WARMUP STEPS INPUTS_TXT INPUTS_H EXPECT_H | replay INPUTS_TXT EXPECT_H\n", argv[0]);
     return 2;
