@@ -769,14 +769,27 @@ static GEAR_ALWAYS_INLINE int64_t qp_rsh(int64_t v, unsigned sh)
     return gpc_asr_lt32(v + (int64_t)((uint32_t)1U << (sh - 1U)), sh);
 }
 
-/* v clamped to +-lim; a clamp marks the solve inexact. */
+/* v clamped to +-lim; a clamp marks the solve inexact. On ARMv6-M the result is made opaque to
+ * GCC: otherwise it carries the 64-bit v on (its high word as the sign) into the next product
+ * and spills both words (measured: 128 bytes of flash and 20 of the step's stack more; on the
+ * M4 the same barrier costs instructions). */
 static GEAR_ALWAYS_INLINE int32_t qp_sat(gear_gpc_qpws_t *w, int64_t v, int32_t lim)
 {
+#if defined(__ARM_ARCH_6M__) && defined(__GNUC__)
+    int32_t r = (int32_t)v;
+    if ((v > lim) || (v < -lim)) {
+        w->range = 1U;
+        r = (v > 0) ? lim : -lim;
+    }
+    __asm__("" : "+l"(r));
+    return r;
+#else
     if ((v > lim) || (v < -lim)) {
         w->range = 1U;
         return (v > 0) ? lim : -lim;
     }
     return (int32_t)v;
+#endif
 }
 
 /* base - a b / 2^sh (1 <= sh <= 31), rounded once and clamped to +-lim: the update of every
@@ -1656,16 +1669,45 @@ static GEAR_ALWAYS_INLINE gear_real_t gpc_qp(gear_gpc_t *g, uint16_t *flags, uin
     *flags = (uint16_t)((capped ? GEAR_STEP_FLAG_QP_CAPPED : 0U) | ((g->nw > 0U) ? GEAR_STEP_FLAG_QP_ACTIVE : 0U));
     return du;
 }
+GEAR_NOINLINE gear_real_t gear_gpc_step_row0_(gear_gpc_t *g, gear_real_t x, gear_real_t y, gear_real_t w,
+                                              gear_real_t u_applied, unsigned *n)
+{
+    /* First step after reset: no history; start from the applied u (bumpless). */
+    const bool primed = (g->primed != 0U);
+    const gear_real_t y_prev = primed ? g->y_prev : y;
+    const gear_real_t u_prev = primed ? g->u_prev : u_applied;
+    gear_real_t *sig = g->qw.sig; /* in the controller: the step's stack stays small */
+    *n = gpc_signals(g, x, y, w, u_applied, y_prev, u_prev, sig);
+    const gear_real_t du = gpc_row(g, 0U, sig, *n);
+#if !GEAR_FIXED_POINT
+    if (gear_nonfinite(u_applied + du)) {
+        return du; /* the caller rejects the step: nothing is written */
+    }
+#endif
+    if (!primed) {
+        g->primed = 1U;
+        gpc_update_fast(g);
+    }
+    gpc_commit(g, y, u_applied, sig);
+    return du;
+}
+
+/* U*'s moves 1.. (rows 1.. of the law), before the QP: a function of its own so that the QP's
+ * frames do not nest under the rows' registers. */
+GEAR_NOINLINE static void gpc_qp_rows(gear_gpc_t *g, const gear_real_t *sig, unsigned n)
+{
+    for (unsigned i = 1U; i < g->nrows; i++) {
+        g->qw.ustar[i] = gpc_row(g, i, sig, n);
+    }
+}
+
 /* sig == NULL (gear_gpc_qp_solve): U* is in g->qw.ustar already, du_unc is its first move. */
 QP_FN gear_real_t gear_gpc_step_qp_(gear_gpc_t *g, gear_real_t du_unc, const gear_real_t *sig, unsigned n,
                               gear_real_t u_applied)
 {
-    gear_real_t *ustar = g->qw.ustar; /* the moves in the step's format; gpc_qp converts in place */
-    if (sig != NULL) {
-        ustar[0] = du_unc;
-        for (unsigned i = 1U; i < g->nrows; i++) {
-            ustar[i] = gpc_row(g, i, sig, n);
-        }
+    if (sig != NULL) { /* the moves in the step's format; gpc_qp converts them in place */
+        g->qw.ustar[0] = du_unc;
+        gpc_qp_rows(g, sig, n);
     }
     uint16_t flags = 0U;
     uint16_t it = 0U;

@@ -226,28 +226,73 @@ static inline int32_t gear_sub_sat(int32_t a, int32_t b) { return gear_sat32((in
 /* The exact 32 x 32 -> 64-bit signed product. ARMv6-M (Cortex-M0) has no long multiply, and GCC
  * turns (int64_t)a * b into a call of the 64 x 64 helper __aeabi_lmul there; this inline form
  * multiplies the 16-bit halves with four MULS instead. Same result bit for bit everywhere. */
-#if defined(__ARM_ARCH_6M__)
+#if defined(__ARM_ARCH_6M__) && defined(__GNUC__)
+/* In assembly (the carries chained as in gear_mla64 below): 17 instructions and five low
+ * registers, where GCC's code for the C form is about 25 with two high-register moves. */
 static inline int64_t gear_mul64(int32_t a, int32_t b)
 {
-    const uint32_t al = (uint32_t)a & 0xFFFFU;
-    const uint32_t bl = (uint32_t)b & 0xFFFFU;
-    const int32_t ah = a >> 16; /* arithmetic shift: checked by the static assertion above */
-    const int32_t bh = b >> 16;
-    const int32_t m1 = ah * (int32_t)bl; /* |.| < 2^31 */
-    const int32_t m2 = (int32_t)al * bh;
-    /* a*b = ah*bh*2^32 + (m1 + m2)*2^16 + al*bl, in 32-bit halves with explicit carries */
-    uint32_t lo = al * bl;
-    int32_t hi = ah * bh;
-    uint32_t t = (uint32_t)m1 << 16;
-    lo += t;
-    hi += (m1 >> 16) + (int32_t)(lo < t);
-    t = (uint32_t)m2 << 16;
-    lo += t;
-    hi += (m2 >> 16) + (int32_t)(lo < t);
-    return (int64_t)(((uint64_t)(uint32_t)hi << 32) | lo);
+    uint32_t ua = (uint32_t)a;
+    uint32_t ub = (uint32_t)b;
+    uint32_t lo;
+    uint32_t hi;
+    uint32_t t1;
+    __asm__(".syntax unified\n\t"
+            "uxth %[lo], %[a]\n\t"   /* al */
+            "asrs %[a], %[a], #16\n\t" /* ah */
+            "uxth %[t1], %[b]\n\t"     /* bl */
+            "asrs %[b], %[b], #16\n\t" /* bh */
+            "mov %[hi], %[a]\n\t"
+            "muls %[hi], %[b]\n\t"  /* ah bh */
+            "muls %[a], %[t1]\n\t"  /* ah bl */
+            "muls %[b], %[lo]\n\t"  /* al bh */
+            "muls %[lo], %[t1]\n\t" /* al bl, unsigned */
+            "lsls %[t1], %[a], #16\n\t"
+            "asrs %[a], %[a], #16\n\t"
+            "adds %[lo], %[t1]\n\t"
+            "adcs %[hi], %[a]\n\t"
+            "lsls %[t1], %[b], #16\n\t"
+            "asrs %[b], %[b], #16\n\t"
+            "adds %[lo], %[t1]\n\t"
+            "adcs %[hi], %[b]\n\t"
+            ".syntax divided"
+            : [lo] "=&l"(lo), [hi] "=&l"(hi), [a] "+l"(ua), [b] "+l"(ub), [t1] "=&l"(t1)
+            :
+            : "cc");
+    return (int64_t)(((uint64_t)hi << 32) | lo);
 }
 
-/* The exact 32 x 32 -> 64-bit unsigned product, the same way. */
+/* a * a, exactly: ah^2 2^32 + (al ah) 2^17 + al^2, three MULS and 10 instructions. */
+static inline int64_t gear_sqr64(int32_t a)
+{
+    uint32_t ua = (uint32_t)a;
+    uint32_t lo;
+    uint32_t t0;
+    uint32_t t1;
+    __asm__(".syntax unified\n\t"
+            "uxth %[t0], %[a]\n\t"     /* al */
+            "asrs %[a], %[a], #16\n\t" /* ah */
+            "mov %[lo], %[t0]\n\t"
+            "muls %[lo], %[t0]\n\t" /* al al, unsigned, < 2^32 */
+            "muls %[t0], %[a]\n\t"  /* al ah, |.| < 2^31 */
+            "muls %[a], %[a]\n\t"   /* ah ah */
+            "lsls %[t1], %[t0], #17\n\t"
+            "asrs %[t0], %[t0], #15\n\t"
+            "adds %[lo], %[t1]\n\t"
+            "adcs %[a], %[t0]\n\t"
+            ".syntax divided"
+            : [lo] "=&l"(lo), [a] "+l"(ua), [t0] "=&l"(t0), [t1] "=&l"(t1)
+            :
+            : "cc");
+    return (int64_t)(((uint64_t)ua << 32) | lo);
+}
+
+#else
+static inline int64_t gear_mul64(int32_t a, int32_t b) { return (int64_t)a * (int64_t)b; }
+static inline int64_t gear_sqr64(int32_t a) { return (int64_t)a * (int64_t)a; }
+#endif
+
+#if defined(__ARM_ARCH_6M__)
+/* The exact 32 x 32 -> 64-bit unsigned product from the 16-bit halves (four MULS). */
 static inline uint64_t gear_umul64(uint32_t a, uint32_t b)
 {
     const uint32_t al = a & 0xFFFFU;
@@ -267,7 +312,6 @@ static inline uint64_t gear_umul64(uint32_t a, uint32_t b)
     return ((uint64_t)hi << 32) | lo;
 }
 #else
-static inline int64_t gear_mul64(int32_t a, int32_t b) { return (int64_t)a * (int64_t)b; }
 static inline uint64_t gear_umul64(uint32_t a, uint32_t b) { return (uint64_t)a * (uint64_t)b; }
 #endif
 

@@ -200,6 +200,12 @@ static GEAR_ALWAYS_INLINE void gpc_update_fast(gear_gpc_t *g)
 gear_real_t gear_gpc_step_qp_(gear_gpc_t *g, gear_real_t du_unc, const gear_real_t *sig, unsigned n,
                               gear_real_t u_applied);
 
+/* The general step's first part (gear_gpc.c): signals, row 0 and, when u_applied + du is finite,
+ * the history committed; returns du (row 0), *n the signals' count. A function of its own,
+ * returning before the QP is called: its frame is not on the stack under the QP's. */
+gear_real_t gear_gpc_step_row0_(gear_gpc_t *g, gear_real_t x, gear_real_t y, gear_real_t w, gear_real_t u_applied,
+                                unsigned *n);
+
 /* One GPC step, general path (gear_gpc_step's contract). Returns the new u; *flags gets
  * GEAR_STEP_FLAG_* (GEAR_STEP_FLAG_FAULT, float only: the result is not finite; nothing was
  * written), *iterations the QP's working-set changes, *du_unc the unconstrained first move. */
@@ -207,13 +213,8 @@ static GEAR_ALWAYS_INLINE gear_real_t gpc_step_inl(gear_gpc_t *g, gear_real_t x,
                                                    gear_real_t u_applied, uint16_t *flags, uint16_t *iterations,
                                                    gear_real_t *du_unc)
 {
-    /* First step after reset: no history; start from the applied u (bumpless). */
-    const bool primed = (g->primed != 0U);
-    const gear_real_t y_prev = primed ? g->y_prev : y;
-    const gear_real_t u_prev = primed ? g->u_prev : u_applied;
-    gear_real_t *sig = g->qw.sig; /* in the controller: the step's stack stays small */
-    const unsigned n = gpc_signals(g, x, y, w, u_applied, y_prev, u_prev, sig);
-    const gear_real_t du = gpc_row(g, 0U, sig, n);
+    unsigned n = 0U;
+    const gear_real_t du = gear_gpc_step_row0_(g, x, y, w, u_applied, &n);
     *du_unc = du;
     *iterations = 0U;
 #if GEAR_FIXED_POINT
@@ -225,13 +226,8 @@ static GEAR_ALWAYS_INLINE gear_real_t gpc_step_inl(gear_gpc_t *g, gear_real_t x,
         return uu;
     }
 #endif
-    if (!primed) {
-        g->primed = 1U;
-        gpc_update_fast(g);
-    }
-    gpc_commit(g, y, u_applied, sig);
     if (g->nc != 0U) {
-        const gear_real_t uq = gear_gpc_step_qp_(g, du, sig, n, u_applied);
+        const gear_real_t uq = gear_gpc_step_qp_(g, du, g->qw.sig, n, u_applied);
         *flags = g->qp_flags;
         *iterations = g->qp_iterations;
         return uq;
@@ -260,7 +256,15 @@ static GEAR_ALWAYS_INLINE int64_t gpc_fast_acc(const gear_gpc_t *g, int32_t x, i
     acc = gear_mla64(acc, k[2], dy);
     acc = gear_mla64(acc, k[3], g->dyh[0]);
     acc = gear_mla64(acc, k[4], gear_sub_sat(u_applied, g->u_prev));
+#if defined(__ARM_ARCH_6M__)
+    /* fast_mua = 2^shift0: on ARMv6-M the shift (its 32-bit halves) is a fifth of a MAC */
+    const unsigned sh = g->shift0; /* 1..28 */
+    const uint32_t ulo = (uint32_t)u_applied << sh;
+    const int32_t uhi = u_applied >> (32U - sh);
+    acc += (int64_t)(((uint64_t)(uint32_t)uhi << 32) | ulo);
+#else
     acc = gear_mla64(acc, g->fast_mua, u_applied);
+#endif
     *dy_out = dy;
     return acc;
 }
@@ -329,19 +333,37 @@ GEAR_NOINLINE static int32_t smc_switch_other(gear_smc_law_t law, int64_t v)
  * exact in Q47 (< 2^61.1 together), rounded once (for the switching function only). Bounds of
  * the sum: |c_y*y| < 10*16*2^54 = 2^61.3, |k*sw| <= 10*2^54 = 2^57.3, |k3*cub| < 2^31*1.76e9
  * = 2^61.7, bias < 2^57.1: < 2^62.7. */
+/* v clamped to [lo, hi] (int32): one SSAT on ARM when [lo, hi] = [-2^n, 2^n - 1]. */
+static GEAR_ALWAYS_INLINE int32_t smc_clamp32(int32_t v, int32_t lo, int32_t hi)
+{
+    return (v < lo) ? lo : ((v > hi) ? hi : v);
+}
+
+/* The saturation law's clamp of s/phi (sv, Q47; |sv| < 2^63 - 2^32, a sum of two int32 products)
+ * to Q27: clamp(round(sv / 2^20), -2^27, 2^27 - 1), without a 64-bit clamp: the high word of
+ * the rounded sum clamped to [-2^16, 2^16) first (beyond that |s/phi| >= 1 and the low bits do
+ * not matter: the combination below is then beyond the final clamp on the same side), then the
+ * 32-bit value (exact where |s/phi| < 2^8) clamped: two SSATs on ARM. The upper end is
+ * 1 - 2^-27, not 1 (SSAT's range is [-2^n, 2^n - 1]): the law's u there is k 2^-27 (7.5e-9 k)
+ * from the exact clamp's, far below the output's resolution. */
+static GEAR_ALWAYS_INLINE int32_t smc_sat_q27(int64_t sv)
+{
+    const int64_t r = sv + ((int64_t)1 << 19); /* no overflow: |sv| < 2^63 - 2^32 */
+    const int32_t hi = smc_clamp32((int32_t)(r >> 32), -((int32_t)1 << 16), ((int32_t)1 << 16) - 1);
+    const int32_t v = (int32_t)(((uint32_t)hi << 12) | ((uint32_t)r >> 20));
+    return smc_clamp32(v, -((int32_t)1 << 27), ((int32_t)1 << 27) - 1);
+}
+
 static GEAR_ALWAYS_INLINE int64_t smc_acc_inl(const gear_smc_t *s, gear_real_t x, gear_real_t y, bool sat_only)
 {
     const int32_t xc = gear_clamp_sym32(x, (int32_t)(6 * GEAR_SMC_Q1));
-    const int64_t x2m1 = gear_mul64(xc, xc) - ((int64_t)1 << 54); /* Q54, exact, |.| < 2^59.2 */
+    const int64_t x2m1 = gear_sqr64(xc) - ((int64_t)1 << 54); /* Q54, exact, |.| < 2^59.2 */
     const int32_t x2 = gear_rsh_to32(x2m1, 29);                   /* Q25, < 2^30.2 */
     const int32_t cub = gear_rsh_to32(gear_mul64(xc, x2), 29);    /* x^3 - x, Q23, < 2^30.8 */
     const int64_t sv = gear_mla64(gear_mul64(y, s->inv_phi), x, s->lphi); /* s/phi in Q47 */
     int32_t sw;
     if (sat_only || GEAR_LIKELY(s->law == GEAR_SMC_SAT)) {
-        /* sat(round(sv / 2^20)) = round(clamp(sv, +-Q1 2^20) / 2^20): one int32 result, whose
-         * product GCC then forms as one MAC */
-        const int64_t lim = GEAR_SMC_Q1 << 20;
-        sw = gear_rsh_to32((sv > lim) ? lim : ((sv < -lim) ? -lim : sv), 20);
+        sw = smc_sat_q27(sv);
     } else {
         sw = smc_switch_other(s->law, GEAR_RSH(sv, 20));
     }
@@ -383,13 +405,29 @@ GEAR_NOINLINE static gear_real_t smc_switch_other(gear_smc_law_t law, gear_real_
 /* The SMC's unclamped u: c_y*y - k*sw + k3*(x*(x*x - 1)), as fused multiply-adds. NaN/Inf in x
  * or y gives a non-finite u (every term multiplies x or y, and 0*Inf is NaN). sat_only: the
  * caller knows the law is GEAR_SMC_SAT. */
+/* The saturation law's clamp of v to [-1, 1]. On a single-precision FPU (Cortex-M4F) two
+ * instructions and no branch: VCVT to signed fixed point with 31 fraction bits saturates to
+ * [-1, 1 - 2^-31] (rounding towards zero), and back to float (2^31 - 1 rounds to 1): v within
+ * 2^-31 + half an ulp, +-1 exact beyond. NaN gives 0 there (-1 elsewhere); u is NaN either way,
+ * since v is NaN only when x or y is, and so is the cubic or the y term. */
+static GEAR_ALWAYS_INLINE gear_real_t smc_sat1(gear_real_t v)
+{
+#if defined(__GNUC__) && defined(__arm__) && defined(__ARM_FP) && ((__ARM_FP & 4) != 0) && !GEAR_REAL_DOUBLE
+    __asm__("vcvt.s32.f32 %0, %0, #31\n\tvcvt.f32.s32 %0, %0, #31" : "+t"(v));
+    return v;
+#else
+    const gear_real_t one = (gear_real_t)1;
+    return gear_in_range(v, one) ? v : ((v > (gear_real_t)0) ? one : -one); /* NaN: -1 */
+#endif
+}
+
 static GEAR_ALWAYS_INLINE gear_real_t smc_u_inl(const gear_smc_t *s, gear_real_t x, gear_real_t y, bool sat_only)
 {
     const gear_real_t one = (gear_real_t)1;
     const gear_real_t v = GEAR_FMA(s->lphi, x, y * s->inv_phi);
     gear_real_t sw;
     if (sat_only || GEAR_LIKELY(s->law == GEAR_SMC_SAT)) {
-        sw = gear_in_range(v, one) ? v : ((v > (gear_real_t)0) ? one : -one); /* NaN: -1, u NaN */
+        sw = smc_sat1(v);
     } else {
         sw = smc_switch_other(s->law, v);
     }

@@ -1,6 +1,8 @@
 """Benchmark of the constrained GPC's QP solver against DAQP's C solver, on the same QP set, in
 one process (tests/bench/bench_qp_harness.c): ns per QP (mean, p99, max), instructions per QP
-(valgrind callgrind, each solver alone) and the first move's error against quadprog.
+(valgrind callgrind, each solver alone) and the first move's error against quadprog (the
+project's over its uncapped solves; the capped ones, feasible but stopped at the default cap of
+working-set changes, are counted and their largest deviation reported apart).
 
 QP sets (built by the float core, as its steps build them: U*, u_prev, bounds; H from the design):
   closed_loop: the paper's closed loop (f_e = 30, engaged at tau = 500, to tau = 1500) with
@@ -188,7 +190,9 @@ def main() -> int:
                     capture_output=True,
                     text=True,
                 )
-                o = np.fromfile(outf, dtype="<f8").reshape(-1, 4)
+                o = np.fromfile(outf, dtype="<f8").reshape(-1, 6)
+                capped = o[:, 4] > 0
+                iterating = o[:, 5] > 0  # the project's solve needed a working-set change
                 n = o.shape[0]
                 ir = {
                     fn: callgrind_ir(exe, [str(setf), str(tmp / "cg.out"), mode, "1"], fn) / n
@@ -196,6 +200,8 @@ def main() -> int:
                 }
                 for solver, col, fn in (("project", 0, "solve_ours"), ("daqp", 1, "solve_daqp")):
                     ns = o[:, 2 + col]
+                    err = np.abs(o[:, col] - ref) / 1e-5
+                    cap = capped if col == 0 else np.zeros_like(capped)
                     row = {
                         "set": name,
                         "mode": mode,
@@ -205,19 +211,24 @@ def main() -> int:
                         "ns_mean": float(ns.mean()),
                         "ns_p99": float(np.percentile(ns, 99)),
                         "ns_max": float(ns.max()),
+                        "iterating_qps": int(iterating.sum()),
+                        "ns_mean_iterating": float(ns[iterating].mean()) if iterating.any() else 0.0,
                         "instructions_per_qp": float(ir[fn]),
-                        "max_err_vs_quadprog_lsb": float(np.abs(o[:, col] - ref).max() / 1e-5),
+                        "max_err_vs_quadprog_lsb": float(err[~cap].max()),
+                        "capped": int(cap.sum()),
+                        "max_err_capped_lsb": float(err[cap].max()) if cap.any() else 0.0,
                     }
                     results.append(row)
     print(
         f"{'set':12} {'solver':15} {'QPs':>6} {'ns mean':>8} {'p99':>8} {'max':>8} "
-        f"{'Ir/QP':>8} {'err LSB':>8}"
+        f"{'Ir/QP':>8} {'err LSB':>8} {'capped':>6} {'its err':>8}"
     )
     for r in results:
         print(
             f"{r['set']:12} {r['solver']:15} {r['qps']:6d} {r['ns_mean']:8.0f} {r['ns_p99']:8.0f} "
             f"{r['ns_max']:8.0f} "
-            f"{r['instructions_per_qp']:8.0f} {r['max_err_vs_quadprog_lsb']:8.4f}"
+            f"{r['instructions_per_qp']:8.0f} {r['max_err_vs_quadprog_lsb']:8.4f} {r['capped']:6d} "
+            f"{r['max_err_capped_lsb']:8.1f}"
         )
     ratios = {}
     for r in results:
@@ -230,11 +241,16 @@ def main() -> int:
             ratios[f"{r['set']}/{r['build']}"] = {
                 "time_ratio_mean": r["ns_mean"] / d["ns_mean"],
                 "instruction_ratio": r["instructions_per_qp"] / d["instructions_per_qp"],
+                "iterating_qps": r["iterating_qps"],
+                "time_ratio_iterating": r["ns_mean_iterating"] / d["ns_mean_iterating"]
+                if d["ns_mean_iterating"] > 0
+                else 0.0,
             }
     for k, v in ratios.items():
         print(
             f"{k}: project / DAQP time {v['time_ratio_mean']:.2f}, instructions {v['instruction_ratio']:.2f} "
-            "(target: time <= 0.5)"
+            f"(target: time <= 0.5); on the {v['iterating_qps']} QPs the project's solver needed a "
+            f"working-set change for: time {v['time_ratio_iterating']:.2f}"
         )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_qp.json").write_text(

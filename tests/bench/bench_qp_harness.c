@@ -7,7 +7,9 @@
  *
  * SET.bin (little-endian): int32 nu, int32 n, double u_max, du_max, H[nu*nu], then per instance
  * ustar[nu], u_prev, lo[nc], hi[nc] (nc = 2nu-1; lo/hi as the core builds them).
- * OUT.bin: per instance double du_ours, du_daqp, ns_ours, ns_daqp (the minimum over REPEATS).
+ * OUT.bin: per instance double du_ours, du_daqp, ns_ours, ns_daqp (the minimum over REPEATS),
+ * capped (1 when the project's solve was capped: GEAR_FLAG_QP_CAPPED, at its default cap), and
+ * the project's working-set changes.
  * Under callgrind, --toggle-collect=solve_ours / solve_daqp counts each solver alone. */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -33,12 +35,13 @@ static DAQPProblem qp;
 static c_float *x, *f, *bu, *bl, *lam;
 static double *H;
 static int nu, nc;
+static uint16_t last_flags;
+static uint16_t last_changes;
 
 __attribute__((noinline)) gear_real_t solve_ours(const gear_real_t *us, gear_real_t up);
 __attribute__((noinline)) gear_real_t solve_ours(const gear_real_t *us, gear_real_t up)
 {
-    uint16_t fl, it;
-    return gear_gpc_qp_solve(&ctrl.gpc, us, up, &fl, &it);
+    return gear_gpc_qp_solve(&ctrl.gpc, us, up, &last_flags, &last_changes);
 }
 
 __attribute__((noinline)) double solve_daqp(const double *us, const double *lo, const double *hi);
@@ -130,10 +133,10 @@ int main(int argc, char **argv)
         fprintf(stderr, "setup_daqp failed\n");
         return 1;
     }
-    double *out = malloc(sizeof(double) * 4 * (size_t)n);
+    double *out = malloc(sizeof(double) * 6 * (size_t)n);
     for (int k = 0; k < n; k++) {
-        out[4 * k + 2] = 1e300;
-        out[4 * k + 3] = 1e300;
+        out[6 * k + 2] = 1e300;
+        out[6 * k + 3] = 1e300;
     }
     for (int r = 0; r < reps; r++) {
         gear_gpc_reset(&ctrl.gpc);
@@ -153,10 +156,12 @@ int main(int argc, char **argv)
             double t1 = now_ns();
             const double dd = solve_daqp(d, d + nu + 1, d + nu + 1 + nc);
             double t2 = now_ns();
-            out[4 * k] = (double)du;
-            out[4 * k + 1] = dd;
-            out[4 * k + 2] = (t1 - t0 < out[4 * k + 2]) ? t1 - t0 : out[4 * k + 2];
-            out[4 * k + 3] = (t2 - t1 < out[4 * k + 3]) ? t2 - t1 : out[4 * k + 3];
+            out[6 * k] = (double)du;
+            out[6 * k + 1] = dd;
+            out[6 * k + 2] = (t1 - t0 < out[6 * k + 2]) ? t1 - t0 : out[6 * k + 2];
+            out[6 * k + 3] = (t2 - t1 < out[6 * k + 3]) ? t2 - t1 : out[6 * k + 3];
+            out[6 * k + 4] = ((last_flags & GEAR_FLAG_QP_CAPPED) != 0U) ? 1.0 : 0.0;
+            out[6 * k + 5] = (double)last_changes;
         }
     }
     /* the clock's own cost, subtracted from both */
@@ -167,11 +172,11 @@ int main(int argc, char **argv)
         ovh = (b - a < ovh) ? b - a : ovh;
     }
     for (int k = 0; k < n; k++) {
-        out[4 * k + 2] -= ovh;
-        out[4 * k + 3] -= ovh;
+        out[6 * k + 2] -= ovh;
+        out[6 * k + 3] -= ovh;
     }
     fp = fopen(argv[2], "wb");
-    fwrite(out, sizeof(double), 4 * (size_t)n, fp);
+    fwrite(out, sizeof(double), 6 * (size_t)n, fp);
     fclose(fp);
     printf("{\"clock_overhead_ns\": %.1f}\n", ovh);
     return 0;
