@@ -25,7 +25,13 @@ from test_arm_images import arm_images  # noqa: E402, F401  (the shared build fi
 # measurement (wrap-around) or a gross regression fails while normal work on the core does not.
 # They are NOT the issue's targets (40 / 60 / 2000 on M4, 4x on M0): bench_arm.py reports those.
 BOUND = {
-    "cortex-m4": {"gpc_unconstrained": 400, "smc": 600, "gpc_constrained": 60_000, "gpc_qp_cap": 60_000, "off": 200},
+    "cortex-m4": {
+        "gpc_unconstrained": 400,
+        "smc": 600,
+        "gpc_constrained": 60_000,
+        "gpc_qp_cap": 60_000,
+        "off": 200,
+    },
     "cortex-m0": {
         "gpc_unconstrained": 1600,
         "smc": 2400,
@@ -115,6 +121,16 @@ def test_double_comparisons_on_target(selftests: dict[str, bench_arm.SelfTest], 
     zeros, subnormals, infinities and NaNs."""
     d = selftests[preset].dcmp
     assert d.get("pairs", 0) == 14 * 14 and d["mismatches"] == 0, d
+
+
+@pytest.mark.parametrize("preset", arm_size.QEMU_PRESETS)
+def test_smc_boundary_layer_on_target(selftests: dict[str, bench_arm.SelfTest], preset: str) -> None:
+    """The SMC's saturation law inside its boundary layer and beyond it on both sides (the SMC
+    vector's closed loop stays beyond it): the image's clamp (on the M4F a VCVT pair, in fixed
+    point two SSATs or their ARMv6-M equivalent) gives the host build's u, bit for bit in fixed
+    point."""
+    d = selftests[preset].smc_layer
+    assert d.get("points", 0) == 32 and d["mismatches"] == 0, d
 
 
 @pytest.mark.parametrize("preset", arm_size.QEMU_PRESETS)

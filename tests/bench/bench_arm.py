@@ -35,9 +35,27 @@ PERIOD_S = 0.01
 # gpc_qp_cap: the constrained GPC's step whose QP its cap stops (the worst case the cap allows);
 # gpc_constrained: the worst step of the closed-loop vector.
 TARGETS = {
-    ("cortex-m4", "float"): {"gpc_unconstrained": 40, "smc": 40, "gpc_constrained": 2000, "gpc_qp_cap": 2000, "off": 0},
-    ("cortex-m4", "fixed"): {"gpc_unconstrained": 40, "smc": 60, "gpc_constrained": 3400, "gpc_qp_cap": 3400, "off": 0},
-    ("cortex-m0", "fixed"): {"gpc_unconstrained": 160, "smc": 240, "gpc_constrained": 8000, "gpc_qp_cap": 8000, "off": 0},
+    ("cortex-m4", "float"): {
+        "gpc_unconstrained": 40,
+        "smc": 40,
+        "gpc_constrained": 2000,
+        "gpc_qp_cap": 2000,
+        "off": 0,
+    },
+    ("cortex-m4", "fixed"): {
+        "gpc_unconstrained": 40,
+        "smc": 60,
+        "gpc_constrained": 3400,
+        "gpc_qp_cap": 3400,
+        "off": 0,
+    },
+    ("cortex-m0", "fixed"): {
+        "gpc_unconstrained": 160,
+        "smc": 240,
+        "gpc_constrained": 8000,
+        "gpc_qp_cap": 8000,
+        "off": 0,
+    },
 }
 WORST_CASES = ("gpc_constrained", "gpc_qp_cap")  # targets on the worst step, the others on the mean
 _KV = re.compile(r"(\w+)=(\S+)")
@@ -59,6 +77,7 @@ class SelfTest:
     tick: dict[str, int] = field(default_factory=dict)
     app: dict[str, int] = field(default_factory=dict)
     dcmp: dict[str, int] = field(default_factory=dict)
+    smc_layer: dict[str, int] = field(default_factory=dict)
 
 
 def _kv(line: str) -> dict[str, str]:
@@ -102,6 +121,8 @@ def run_selftest(img: arm_size.Image, timeout_s: float = 60.0) -> SelfTest:
             st.tick = {k: int(v) for k, v in kv.items()}
         elif line.startswith("DCMP"):
             st.dcmp = {k: int(v) for k, v in kv.items()}
+        elif line.startswith("SMCLAYER"):
+            st.smc_layer = {k: int(v) for k, v in kv.items()}
         elif line.startswith("STACK"):
             st.stack_used, st.stack_size = int(kv["used"]), int(kv["size"])
     return st
@@ -113,6 +134,8 @@ def summarise(st: SelfTest) -> list[dict[str, object]]:
     for case, r in st.results.items():
         mean, worst = r["insn_mean_x100"] / 100, r["insn_max_x100"] / 100
         target = TARGETS[(st.cpu, st.numeric)][case]
+        # the unconstrained laws' targets are means, the constrained one a worst case
+        judged = worst if case in WORST_CASES else mean
         rows.append(
             {
                 "preset": st.preset,
@@ -124,8 +147,7 @@ def summarise(st: SelfTest) -> list[dict[str, object]]:
                 "worst_step": r["insn_max_step"],
                 "qp_iterations_max": r["max_iterations"],
                 "target_insn": target,
-                # the unconstrained laws' targets are means, the constrained one a worst case
-                "meets_target": None if case == "off" else ((worst if case in WORST_CASES else mean) <= target),
+                "meets_target": None if case == "off" else (judged <= target),
                 "chip": chip,
                 "chip_hz": hz,
                 "budget_share_max_percent": 100 * worst / hz / PERIOD_S,

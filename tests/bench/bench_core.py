@@ -126,8 +126,8 @@ def main() -> int:
     for r in results:
         if r["case"] == "qp_change_cost":
             print(
-                f"{r['variant']:7} QP: {r['instructions_per_change']:.0f} instructions per working-set change + "
-                f"{r['instructions_fixed_part']:.0f} fixed (cap {r['cap']})"
+                f"{r['variant']:7} QP: {r['instructions_per_change']:.0f} instructions per "
+                f"working-set change + {r['instructions_fixed_part']:.0f} fixed (cap {r['cap']})"
             )
             continue
         qp = r["instructions_per_step_qp_part"]

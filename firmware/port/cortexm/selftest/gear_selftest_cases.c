@@ -45,3 +45,23 @@ void gear_selftest_cap_state(gear_ctrl_t *c, const int32_t state[GEAR_VEC_CAP_ST
     c->gpc.dyh[0] = gear_num_from_raw(state[GEAR_VEC_CAP_DY]);
     c->gpc.nw = 0U; /* no warm start: the ramp start, then cold */
 }
+
+/* v in raw counts, rounded half away from zero (no libm: the image has none). */
+static int32_t to_raw(double v)
+{
+    const double c = v * (double)GEAR_RAW_PER_UNIT;
+    return (int32_t)((c >= 0.0) ? (c + 0.5) : (c - 0.5));
+}
+
+void gear_selftest_smc_layer_input(unsigned index, int32_t in[GEAR_VEC_INPUTS])
+{
+    static const double xs[4] = {-0.8, -0.2, 0.3, 1.1};
+    gear_ctrl_cfg_t cfg;
+    gear_selftest_case_cfg(GEAR_ST_SMC, &cfg);
+    const double x = xs[(index / 8U) % 4U];
+    const double t = -1.4 + 0.4 * (double)(index % 8U); /* -1.4 .. 1.4 */
+    in[GEAR_VEC_X] = to_raw(x);
+    in[GEAR_VEC_Y] = to_raw(cfg.smc.phi * t - cfg.smc.lambda * x);
+    in[GEAR_VEC_W] = 0;
+    in[GEAR_VEC_U_APPLIED] = 0;
+}

@@ -36,6 +36,13 @@ enum {
 };
 #define GEAR_VEC_CAP_PRIME 4
 
+/* The SMC's boundary layer: GEAR_VEC_SMC_LAYER inputs of the SMC case on a grid of x and of
+ * t = s / phi in [-1.4, 1.4] (y = phi t - lambda x), so that the saturation law runs inside the
+ * layer and beyond it on both sides (the SMC vector's closed loop stays beyond it). Computed
+ * from the case's configuration the same way on the host and the target. */
+#define GEAR_VEC_SMC_LAYER 32
+void gear_selftest_smc_layer_input(unsigned index, int32_t in[GEAR_VEC_INPUTS]);
+
 /* Sets up c (the constrained case, initialised and primed) for the capped step from state. */
 void gear_selftest_cap_state(gear_ctrl_t *c, const int32_t state[GEAR_VEC_CAP_STATE]);
 

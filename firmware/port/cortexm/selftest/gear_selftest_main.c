@@ -397,6 +397,36 @@ static void dcmp_test(void)
 }
 #pragma GCC diagnostic pop
 
+/* The SMC case on its boundary-layer grid (gear_selftest_cases.h) against the host build:
+ * the saturation law inside the layer and beyond it (the image's own clamp: on the M4F the VCVT
+ * pair, gear_step_inl.h), bit for bit in fixed point, within the tolerance in float. */
+static void smc_layer_test(void)
+{
+    uint32_t bad = 0u;
+    float max_err = 0.0f;
+    int rc = init_case(GEAR_ST_SMC);
+    for (unsigned i = 0u; (rc == 0) && (i < GEAR_VEC_SMC_LAYER); i++) {
+        int32_t raw[GEAR_VEC_INPUTS];
+        gear_selftest_smc_layer_input(i, raw);
+        gear_ctrl_in_t in;
+        gear_ctrl_out_t out;
+        to_input(raw, &in);
+        float err = 0.0f;
+        if ((gear_ctrl_step(&ctrl, &in, &out) != 0) || !output_matches(&out, &gear_vec_smc_layer_expect[i], &err)) {
+            bad++;
+        }
+        max_err = (err > max_err) ? err : max_err;
+    }
+    gear_semihost_puts("SMCLAYER");
+    put_kv_u("points", (rc == 0) ? GEAR_VEC_SMC_LAYER : 0u);
+    put_kv_u("mismatches", bad);
+    put_kv_u("max_abs_err_e9", (uint32_t)(max_err * 1e9f));
+    gear_semihost_puts("\n");
+    if ((rc != 0) || (bad != 0u)) {
+        failures++;
+    }
+}
+
 /* About us microseconds of virtual time (1 ns per instruction): calls of the 1001-instruction
  * function plus a few instructions of loop each. */
 static void busy_us(uint32_t us)
@@ -537,6 +567,7 @@ int main(void)
     app_test();
     tick_test();
     dcmp_test();
+    smc_layer_test();
     gear_semihost_puts("STACK");
     put_kv_u("used", gear_stack_used_bytes());
     put_kv_u("size", gear_stack_size_bytes());

@@ -11,10 +11,11 @@
  *       with this build's controller. The inputs are quantised like the CAN frames: x, y, u in
  *       counts of 1e-5; u_applied is the last torque frame's value (held over the sample).
  *       Writes the inputs (text and C header) and this build's expected outputs; then searches
- *       the constrained case's capped step (find_cap_state) and writes it and its output too.
+ *       the constrained case's capped step (find_cap_state) and writes it and its output too,
+ *       and the SMC case's outputs on its boundary-layer grid (smc_layer).
  *   gear_vectors_host replay INPUTS_TXT EXPECT_H
- *       Runs this build's controller on recorded inputs (and the capped step) and writes its
- *       expected outputs.
+ *       Runs this build's controller on recorded inputs (and the capped step, the SMC layer
+ *       grid) and writes its expected outputs.
  */
 #include <math.h>
 #include <stdio.h>
@@ -31,6 +32,7 @@ static int32_t inputs[GEAR_ST_CASES][MAX_STEPS][GEAR_VEC_INPUTS];
 static gear_vec_expect_t expect[GEAR_ST_CASES][MAX_STEPS];
 static int32_t cap_state[GEAR_VEC_CAP_STATE];
 static gear_vec_expect_t cap_expect;
+static gear_vec_expect_t layer_expect[GEAR_VEC_SMC_LAYER];
 
 static const double EPS = 0.01, F_M = 1.0, OMEGA_E = 0.5, MU = 9.0, F_E = 30.0, K3 = 0.1667, TS = 0.01;
 
@@ -293,6 +295,37 @@ static int write_inputs_h(const char *path, int steps)
     return fclose(f) != 0;
 }
 
+/* The SMC case on its boundary-layer grid (gear_selftest_smc_layer_input), into layer_expect.
+ * Refuses a grid that misses one of the three regions s < -phi, |s| < phi, s > phi. */
+static int smc_layer(void)
+{
+    static gear_ctrl_t c;
+    if (init_case(GEAR_ST_SMC, &c) != 0) {
+        return 1;
+    }
+    gear_ctrl_cfg_t cfg;
+    gear_selftest_case_cfg(GEAR_ST_SMC, &cfg);
+    unsigned below = 0, inside = 0, above = 0;
+    for (unsigned i = 0; i < GEAR_VEC_SMC_LAYER; i++) {
+        int32_t in[GEAR_VEC_INPUTS];
+        gear_selftest_smc_layer_input(i, in);
+        const double s = ((double)in[GEAR_VEC_Y] + cfg.smc.lambda * (double)in[GEAR_VEC_X]) / GEAR_RAW_PER_UNIT;
+        below += (s < -cfg.smc.phi) ? 1U : 0U;
+        inside += (fabs(s) < cfg.smc.phi) ? 1U : 0U;
+        above += (s > cfg.smc.phi) ? 1U : 0U;
+        if (step(&c, in, &layer_expect[i], NULL) != 0) {
+            fprintf(stderr, "gear_vectors_host: SMC layer point %u failed\n", i);
+            return 1;
+        }
+    }
+    if ((below == 0U) || (inside == 0U) || (above == 0U)) {
+        fprintf(stderr, "gear_vectors_host: SMC layer grid: %u points below, %u inside, %u above the layer\n",
+                below, inside, above);
+        return 1;
+    }
+    return 0;
+}
+
 static int write_expect_h(const char *path, int steps)
 {
     FILE *f = fopen(path, "w");
@@ -315,6 +348,12 @@ static int write_expect_h(const char *path, int steps)
     fprintf(f, "};\n");
     fprintf(f, "static const gear_vec_expect_t gear_vec_cap_expect = {0x%08lxu, %u, %u};\n",
             (unsigned long)cap_expect.u_bits, (unsigned)cap_expect.flags, (unsigned)cap_expect.iterations);
+    fprintf(f, "static const gear_vec_expect_t gear_vec_smc_layer_expect[GEAR_VEC_SMC_LAYER] = {\n");
+    for (unsigned i = 0; i < GEAR_VEC_SMC_LAYER; i++) {
+        const gear_vec_expect_t *e = &layer_expect[i];
+        fprintf(f, "{0x%08lxu, %u, %u},\n", (unsigned long)e->u_bits, (unsigned)e->flags, (unsigned)e->iterations);
+    }
+    fprintf(f, "};\n");
     return fclose(f) != 0;
 }
 
@@ -330,7 +369,8 @@ int main(int argc, char **argv)
         if ((simulate(warmup, steps) != 0) || (find_cap_state() != 0)) {
             return 1;
         }
-        return write_inputs_txt(argv[4], steps) || write_inputs_h(argv[5], steps) || write_expect_h(argv[6], steps);
+        return write_inputs_txt(argv[4], steps) || write_inputs_h(argv[5], steps) || smc_layer() ||
+               write_expect_h(argv[6], steps);
     }
     if ((argc == 4) && (strcmp(argv[1], "replay") == 0)) {
         int steps = 0;
@@ -339,7 +379,7 @@ int main(int argc, char **argv)
             return 1;
         }
         static gear_ctrl_t c;
-        return replay(steps) || cap_step(&c) || write_expect_h(argv[3], steps);
+        return replay(steps) || cap_step(&c) || smc_layer() || write_expect_h(argv[3], steps);
     }
     fprintf(stderr, "usage: %s sim WARMUP STEPS INPUTS_TXT INPUTS_H EXPECT_H | replay INPUTS_TXT EXPECT_H\n", argv[0]);
     return 2;
