@@ -220,13 +220,16 @@ GPC_INIT_FN static int gpc_check(const gear_gpc_cfg_t *cfg, unsigned *n1, gear_c
 }
 
 /* The init-time workspace, at file scope instead of on the stack: gear_gpc_init's design
- * (1.6 KB of doubles) and the Cholesky factor. Before, these ~2.1 KB sat on the stack during
- * init, on top of the design's own arrays, and dominated the images' stack bound (init runs on
- * the main stack). Consequence: gear_gpc_init and gear_gpc_design are NOT reentrant (call them
- * from one thread at a time, as the images and tests do); the step functions never touch it. */
-static struct {
-    gear_gpc_design_t ds;                          /* gear_gpc_init */
-    double l[GEAR_GPC_NU_MAX][GEAR_GPC_NU_MAX];    /* gpc_spd_inverse */
+ * (2.1 KB of doubles) and the Cholesky factor. Before, these sat on the stack during init, on
+ * top of the design's own arrays, and dominated the images' stack bound (init runs on the main
+ * stack). Consequence: gear_gpc_init and gear_gpc_design are NOT reentrant (call them from one
+ * thread at a time, as the images and tests do); the step functions never touch it.
+ * The factor shares the design's bytes: gear_gpc_design factors (gpc_spd_inverse) before it
+ * writes any of *out, and nothing reads ds across a design, so the two are never live at once
+ * (512 B of RAM on the images, which must stay within 8 KiB). */
+static union {
+    gear_gpc_design_t ds;                       /* gear_gpc_init, gear_gpc_cfg_check */
+    double l[GEAR_GPC_NU_MAX][GEAR_GPC_NU_MAX]; /* gpc_spd_inverse, inside gear_gpc_design */
 } gpc_ws;
 
 /* Cholesky inverse of the symmetric n x n matrix h (overwritten by its inverse).
@@ -350,7 +353,9 @@ GPC_INIT_FN int gear_gpc_design(const gear_gpc_cfg_t *cfg, gear_gpc_design_t *ou
             h[i][k] = s;
         }
     }
-    const int rs = gpc_spd_inverse(h, nu); /* h becomes H^-1; out->h is rebuilt below */
+    /* h becomes H^-1; out->h is rebuilt below. Nothing of *out is written before this call:
+     * the factor's scratch may be *out's bytes (gpc_ws). */
+    const int rs = gpc_spd_inverse(h, nu);
     if (rs != 0) {
         return rs;
     }

@@ -117,7 +117,10 @@ GEAR_SIZE_FN int gear_smc_init(gear_smc_t *s, const gear_smc_cfg_t *cfg)
 
 void gear_smc_reset(gear_smc_t *s) { (void)s; }
 
-gear_real_t gear_smc_step(const gear_smc_t *s, gear_real_t x, gear_real_t y, uint8_t *saturated)
+/* For size on ARMv6-M (GEAR_SIZE_FN): gear_ctrl_step's SMC with the saturation law is its own
+ * inline path (gear_ctrl.c ctrl_step_smc_sat); this function serves the other laws and direct
+ * callers, and compiled for speed it cost the STM32F072 image 184 B of its 32 KiB. */
+GEAR_SIZE_FN gear_real_t gear_smc_step(const gear_smc_t *s, gear_real_t x, gear_real_t y, uint8_t *saturated)
 {
     GEAR_ASSERT(s != NULL);
 #if GEAR_FIXED_POINT
