@@ -2,9 +2,9 @@
 
 #include <string.h>
 
-/* The torque field's declared range [-4.0, 4.0] in counts: the controller output is clamped to it
- * (and flagged Saturated) so the codec never has to refuse a torque frame. */
-#define TORQUE_RAW_MAX 400000
+/* The controller output is clamped to the torque field's declared range (and flagged Saturated) so
+ * the codec never has to refuse a torque frame. */
+#define TORQUE_RAW_MAX GEAR_CAN_TORQUE_RAW_MAX
 
 static uint32_t inc_sat32(uint32_t v) { return (v == UINT32_MAX) ? v : v + 1u; }
 static uint16_t inc_sat16(uint16_t v) { return (v == UINT16_MAX) ? v : (uint16_t)(v + 1u); }
@@ -39,7 +39,7 @@ static int sup_reject(gear_sup_t *s, gear_rej_cause_t cause)
 /* The codec's result, then the alive counter (its nibble is valid once length and CRC passed):
  * 0 or -cause, in the order LENGTH, CRC, REPEAT/JUMP, RANGE, so a frame out of range still moves
  * the counter reference (its sender did send that counter). */
-static int sup_frame(gear_sup_t *s, int codec_rc, const uint8_t *data)
+static int sup_frame(gear_sup_t *s, int codec_rc, const uint8_t *data, int32_t seq)
 {
     if (codec_rc == -GEAR_CAN_ELENGTH) {
         return sup_reject(s, GEAR_REJ_LENGTH);
@@ -47,7 +47,8 @@ static int sup_frame(gear_sup_t *s, int codec_rc, const uint8_t *data)
     if (codec_rc == -GEAR_CAN_ECRC) {
         return sup_reject(s, GEAR_REJ_CRC);
     }
-    switch (gear_e2e_rx_check(&s->rx, gear_e2e_counter(data))) {
+    const uint8_t counter = gear_e2e_counter(data);
+    switch ((seq >= 0) ? gear_e2e_rx_check_seq(&s->rx, counter, (uint16_t)seq) : gear_e2e_rx_check(&s->rx, counter)) {
     case GEAR_E2E_CNT_REPEAT:
         return sup_reject(s, GEAR_REJ_REPEAT);
     case GEAR_E2E_CNT_JUMP:
@@ -92,10 +93,10 @@ void gear_app_default_cfg(gear_app_cfg_t *cfg)
 {
     memset(cfg, 0, sizeof *cfg);
     gear_ctrl_default_cfg(&cfg->ctrl);
-    cfg->state.timeout_ticks = 3u;
-    cfg->state.resume_frames = 5u;
-    cfg->command.timeout_ticks = 50u;
-    cfg->command.resume_frames = 2u;
+    cfg->state.timeout_ticks = GEAR_APP_STATE_TIMEOUT_TICKS;
+    cfg->state.resume_frames = GEAR_APP_STATE_RESUME_FRAMES;
+    cfg->command.timeout_ticks = GEAR_APP_COMMAND_TIMEOUT_TICKS;
+    cfg->command.resume_frames = GEAR_APP_COMMAND_RESUME_FRAMES;
 }
 
 int gear_app_init(gear_app_t *app, const gear_app_cfg_t *cfg)
@@ -128,6 +129,8 @@ int gear_app_init(gear_app_t *app, const gear_app_cfg_t *cfg)
     app->unknown_id_frames = 0u;
     app->state_overruns = 0u;
     app->controller_faults = 0u;
+    memset(&app->port, 0, sizeof app->port);
+    app->port.clock = GEAR_CLOCK_SRC_HOST;
     return 0;
 }
 
@@ -145,7 +148,11 @@ int gear_app_on_frame(gear_app_t *app, uint32_t id, const uint8_t *data, size_t 
     case GEAR_CAN_ID_PLANT_STATE: {
         gear_can_plant_state_t m = {0};
         const bool pending = app->state_sup.fresh;
-        const int rc = sup_frame(&app->state_sup, gear_can_unpack_plant_state(&m, data, dlc), data);
+        /* the sequence signal as sent (no range check: a frame out of range still moves it) */
+        struct gear_dbc_gear_plant_state_t raw = {0};
+        (void)gear_dbc_gear_plant_state_unpack(&raw, data, dlc);
+        const int rc = sup_frame(&app->state_sup, gear_can_unpack_plant_state(&m, data, dlc), data,
+                                 (int32_t)raw.sample_counter);
         if (rc == 0) {
             if (pending) {
                 app->state_overruns = inc_sat32(app->state_overruns);
@@ -156,7 +163,10 @@ int gear_app_on_frame(gear_app_t *app, uint32_t id, const uint8_t *data, size_t 
     }
     case GEAR_CAN_ID_COMMAND: {
         gear_can_command_t m = {0};
-        const int rc = sup_frame(&app->cmd_sup, gear_can_unpack_command(&m, data, dlc), data);
+        struct gear_dbc_gear_command_t raw = {0};
+        (void)gear_dbc_gear_command_unpack(&raw, data, dlc);
+        const int rc = sup_frame(&app->cmd_sup, gear_can_unpack_command(&m, data, dlc), data,
+                                 (int32_t)raw.command_sequence);
         if (rc == 0) {
             app->command = m;
         }
@@ -164,6 +174,7 @@ int gear_app_on_frame(gear_app_t *app, uint32_t id, const uint8_t *data, size_t 
     }
     case GEAR_CAN_ID_TORQUE_CMD:
     case GEAR_CAN_ID_STATUS:
+    case GEAR_CAN_ID_SIL_TICK: /* the lock-step port steps on it; nothing for the application */
         return GEAR_APP_RX_IGNORED; /* our own transmit IDs (e.g. a loopback): not an error */
     default:
         app->unknown_id_frames = inc_sat32(app->unknown_id_frames);
@@ -246,6 +257,14 @@ static void build_status(const gear_app_t *app, uint64_t now_us, gear_app_frame_
     m.unknown_id_frames = sat16(app->unknown_id_frames);
     m.state_overruns = sat16(app->state_overruns);
     m.controller_faults = sat16(app->controller_faults);
+    m.can_error_warning = sat8(app->port.error_warning);
+    m.can_error_passive = sat8(app->port.error_passive);
+    m.can_bus_off = sat8(app->port.bus_off);
+    m.can_last_error_code = app->port.last_error_code;
+    m.clock_source = (uint8_t)app->port.clock;
+    m.clock_fallback = bit(app->port.clock_fallback);
+    m.can_last_error_events = sat8(app->port.lec_events);
+    m.rx_dropped = sat8(app->port.rx_dropped);
     f->id = GEAR_CAN_ID_STATUS;
     f->dlc = GEAR_CAN_DLC;
     (void)gear_can_pack_status(&m, f->data); /* every field is in range by construction */
@@ -323,4 +342,32 @@ void gear_app_note_timing(gear_app_t *app, uint32_t step_time_us, bool missed)
     if (missed) {
         app->deadline_misses = inc_sat32(app->deadline_misses);
     }
+}
+
+static uint32_t max32(uint32_t a, uint32_t b) { return (a > b) ? a : b; }
+
+int gear_app_note_port(gear_app_t *app, const gear_app_port_status_t *st)
+{
+    if ((app == NULL) || (st == NULL) || (st->last_error_code > 7u)) {
+        return -GEAR_APP_EINVAL;
+    }
+    switch (st->clock) {
+    case GEAR_CLOCK_SRC_HOST:
+    case GEAR_CLOCK_SRC_HSE_CRYSTAL:
+    case GEAR_CLOCK_SRC_HSE_BYPASS:
+    case GEAR_CLOCK_SRC_HSI:
+        break;
+    default:
+        return -GEAR_APP_EINVAL;
+    }
+    gear_app_port_status_t *p = &app->port;
+    p->error_warning = max32(p->error_warning, st->error_warning);
+    p->error_passive = max32(p->error_passive, st->error_passive);
+    p->bus_off = max32(p->bus_off, st->bus_off);
+    p->lec_events = max32(p->lec_events, st->lec_events);
+    p->rx_dropped = max32(p->rx_dropped, st->rx_dropped);
+    p->last_error_code = st->last_error_code;
+    p->clock = st->clock;
+    p->clock_fallback = st->clock_fallback;
+    return 0;
 }
