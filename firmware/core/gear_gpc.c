@@ -50,8 +50,9 @@ __attribute__((noinline, optimize("Os"))) static int gear_dcmp(double a, double 
     if (((x | y) << 1) == 0U) {
         return 0;
     }
-    x ^= (uint64_t)((int64_t)x >> 63) | 0x8000000000000000ULL;
-    y ^= (uint64_t)((int64_t)y >> 63) | 0x8000000000000000ULL;
+    /* all ones for a negative value (0 - 1), else 0: no shift of a signed value */
+    x ^= (0U - (x >> 63)) | 0x8000000000000000ULL;
+    y ^= (0U - (y >> 63)) | 0x8000000000000000ULL;
     return (x < y) ? -1 : ((x > y) ? 1 : 0);
 }
 int __aeabi_dcmpeq(double a, double b);
@@ -196,6 +197,8 @@ GPC_INIT_FN static int gpc_check(const gear_gpc_cfg_t *cfg, unsigned *n1, gear_c
     }
     const unsigned rows = (unsigned)cfg->n2 - first + 1U;
     const unsigned numax = (rows < GEAR_GPC_NU_MAX) ? rows : GEAR_GPC_NU_MAX;
+    /* rows >= 1 (n2 >= first above): cppcheck 2.10 takes the difference as possibly wrapped. */
+    /* cppcheck-suppress knownConditionTrueFalse */
     if ((cfg->nu < 1U) || (cfg->nu > numax)) {
         return gpc_refuse(issue, inv, "gpc.nu", cfg->nu, 1.0, numax, "control horizon: <= n2 - n1 + 1, GEAR_GPC_NU_MAX");
     }

@@ -368,8 +368,9 @@ static void run_cap(void)
 #pragma GCC diagnostic ignored "-Wfloat-equal" /* exact equality is what is tested */
 static void dcmp_test(void)
 {
-    static const double v[] = {-1.0 / 0.0, -1e300, -1.0, -0x1p-1074, -0.0, 0.0, 0x1p-1074, 0x1p-1022,
-                               1.0, 1.0 + 0x1p-52, 1e300, 1.0 / 0.0, 0.0 / 0.0, -(0.0 / 0.0)};
+    /* infinities and NaNs from GCC's builtins (1.0 / 0.0 and 0.0 / 0.0 are cppcheck findings) */
+    static const double v[] = {-__builtin_inf(), -1e300, -1.0, -0x1p-1074, -0.0, 0.0, 0x1p-1074, 0x1p-1022,
+                               1.0, 1.0 + 0x1p-52, 1e300, __builtin_inf(), __builtin_nan(""), -__builtin_nan("")};
     static const int rank[] = {0, 1, 2, 3, 4, 4, 5, 6, 7, 8, 9, 10, -1, -1};
     const unsigned n = (unsigned)(sizeof rank / sizeof rank[0]);
     uint32_t bad = 0u;
