@@ -158,6 +158,66 @@ static inline int64_t gear_rshift_round_hu(int64_t v, unsigned sh)
 #include <arm_acle.h>
 static inline int32_t gear_add_sat(int32_t a, int32_t b) { return __qadd(a, b); }
 static inline int32_t gear_sub_sat(int32_t a, int32_t b) { return __qsub(a, b); }
+#elif defined(__ARM_ARCH_6M__) && defined(__GNUC__)
+/* ARMv6-M (Cortex-M0): the 32-bit sum and a branch on its overflow flag, the saturated value
+ * formed only on overflow: two instructions on the hot path, where GCC's int64 form takes about
+ * twelve and __builtin_sub_overflow about eight plus register moves. Same results. (Inline
+ * assembly for Thumb-1 is assembled in divided syntax unless it says otherwise.) */
+static inline int32_t gear_add_sat(int32_t a, int32_t b)
+{
+    int32_t r;
+    int32_t t;
+    __asm__(".syntax unified\n\t"
+            "adds %[r], %[a], %[b]\n\t"
+            "bvc 1f\n\t"
+            "asrs %[r], %[b], #31\n\t" /* overflow: b < 0 -> INT32_MIN, else INT32_MAX */
+            "movs %[t], #0\n\t"
+            "mvns %[t], %[t]\n\t"
+            "lsrs %[t], %[t], #1\n\t"
+            "eors %[r], %[t]\n"
+            "1:\n\t"
+            ".syntax divided"
+            : [r] "=&l"(r), [t] "=&l"(t)
+            : [a] "l"(a), [b] "l"(b)
+            : "cc");
+    return r;
+}
+static inline int32_t gear_sub_sat(int32_t a, int32_t b)
+{
+    int32_t r;
+    int32_t t;
+    __asm__(".syntax unified\n\t"
+            "subs %[r], %[a], %[b]\n\t"
+            "bvc 1f\n\t"
+            "asrs %[r], %[b], #31\n\t" /* overflow: b < 0 -> INT32_MAX, else INT32_MIN */
+            "movs %[t], #1\n\t"
+            "lsls %[t], %[t], #31\n\t"
+            "eors %[r], %[t]\n"
+            "1:\n\t"
+            ".syntax divided"
+            : [r] "=&l"(r), [t] "=&l"(t)
+            : [a] "l"(a), [b] "l"(b)
+            : "cc");
+    return r;
+}
+#elif defined(__GNUC__)
+/* Elsewhere (the host) the 32-bit sum and its overflow test. Same results. */
+static inline int32_t gear_add_sat(int32_t a, int32_t b)
+{
+    int32_t r;
+    if (__builtin_add_overflow(a, b, &r)) {
+        return (b < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return r;
+}
+static inline int32_t gear_sub_sat(int32_t a, int32_t b)
+{
+    int32_t r;
+    if (__builtin_sub_overflow(a, b, &r)) {
+        return (b < 0) ? INT32_MAX : INT32_MIN;
+    }
+    return r;
+}
 #else
 static inline int32_t gear_add_sat(int32_t a, int32_t b) { return gear_sat32((int64_t)a + (int64_t)b); }
 static inline int32_t gear_sub_sat(int32_t a, int32_t b) { return gear_sat32((int64_t)a - (int64_t)b); }
@@ -166,29 +226,152 @@ static inline int32_t gear_sub_sat(int32_t a, int32_t b) { return gear_sat32((in
 /* The exact 32 x 32 -> 64-bit signed product. ARMv6-M (Cortex-M0) has no long multiply, and GCC
  * turns (int64_t)a * b into a call of the 64 x 64 helper __aeabi_lmul there; this inline form
  * multiplies the 16-bit halves with four MULS instead. Same result bit for bit everywhere. */
-#if defined(__ARM_ARCH_6M__)
+#if defined(__ARM_ARCH_6M__) && defined(__GNUC__)
+/* In assembly (the carries chained as in gear_mla64 below): 17 instructions and five low
+ * registers, where GCC's code for the C form is about 25 with two high-register moves. */
 static inline int64_t gear_mul64(int32_t a, int32_t b)
 {
-    const uint32_t al = (uint32_t)a & 0xFFFFU;
-    const uint32_t bl = (uint32_t)b & 0xFFFFU;
-    const int32_t ah = a >> 16; /* arithmetic shift: checked by the static assertion above */
-    const int32_t bh = b >> 16;
-    const int32_t m1 = ah * (int32_t)bl; /* |.| < 2^31 */
-    const int32_t m2 = (int32_t)al * bh;
-    /* a*b = ah*bh*2^32 + (m1 + m2)*2^16 + al*bl, in 32-bit halves with explicit carries */
-    uint32_t lo = al * bl;
-    int32_t hi = ah * bh;
-    uint32_t t = (uint32_t)m1 << 16;
-    lo += t;
-    hi += (m1 >> 16) + (int32_t)(lo < t);
-    t = (uint32_t)m2 << 16;
-    lo += t;
-    hi += (m2 >> 16) + (int32_t)(lo < t);
-    return (int64_t)(((uint64_t)(uint32_t)hi << 32) | lo);
+    uint32_t ua = (uint32_t)a;
+    uint32_t ub = (uint32_t)b;
+    uint32_t lo;
+    uint32_t hi;
+    uint32_t t1;
+    __asm__(".syntax unified\n\t"
+            "uxth %[lo], %[a]\n\t"   /* al */
+            "asrs %[a], %[a], #16\n\t" /* ah */
+            "uxth %[t1], %[b]\n\t"     /* bl */
+            "asrs %[b], %[b], #16\n\t" /* bh */
+            "mov %[hi], %[a]\n\t"
+            "muls %[hi], %[b]\n\t"  /* ah bh */
+            "muls %[a], %[t1]\n\t"  /* ah bl */
+            "muls %[b], %[lo]\n\t"  /* al bh */
+            "muls %[lo], %[t1]\n\t" /* al bl, unsigned */
+            "lsls %[t1], %[a], #16\n\t"
+            "asrs %[a], %[a], #16\n\t"
+            "adds %[lo], %[t1]\n\t"
+            "adcs %[hi], %[a]\n\t"
+            "lsls %[t1], %[b], #16\n\t"
+            "asrs %[b], %[b], #16\n\t"
+            "adds %[lo], %[t1]\n\t"
+            "adcs %[hi], %[b]\n\t"
+            ".syntax divided"
+            : [lo] "=&l"(lo), [hi] "=&l"(hi), [a] "+l"(ua), [b] "+l"(ub), [t1] "=&l"(t1)
+            :
+            : "cc");
+    return (int64_t)(((uint64_t)hi << 32) | lo);
 }
+
+/* a * a, exactly: ah^2 2^32 + (al ah) 2^17 + al^2, three MULS and 10 instructions. */
+static inline int64_t gear_sqr64(int32_t a)
+{
+    uint32_t ua = (uint32_t)a;
+    uint32_t lo;
+    uint32_t t0;
+    uint32_t t1;
+    __asm__(".syntax unified\n\t"
+            "uxth %[t0], %[a]\n\t"     /* al */
+            "asrs %[a], %[a], #16\n\t" /* ah */
+            "mov %[lo], %[t0]\n\t"
+            "muls %[lo], %[t0]\n\t" /* al al, unsigned, < 2^32 */
+            "muls %[t0], %[a]\n\t"  /* al ah, |.| < 2^31 */
+            "muls %[a], %[a]\n\t"   /* ah ah */
+            "lsls %[t1], %[t0], #17\n\t"
+            "asrs %[t0], %[t0], #15\n\t"
+            "adds %[lo], %[t1]\n\t"
+            "adcs %[a], %[t0]\n\t"
+            ".syntax divided"
+            : [lo] "=&l"(lo), [a] "+l"(ua), [t0] "=&l"(t0), [t1] "=&l"(t1)
+            :
+            : "cc");
+    return (int64_t)(((uint64_t)ua << 32) | lo);
+}
+
 #else
 static inline int64_t gear_mul64(int32_t a, int32_t b) { return (int64_t)a * (int64_t)b; }
+static inline int64_t gear_sqr64(int32_t a) { return (int64_t)a * (int64_t)a; }
 #endif
+
+#if defined(__ARM_ARCH_6M__)
+/* The exact 32 x 32 -> 64-bit unsigned product from the 16-bit halves (four MULS). */
+static inline uint64_t gear_umul64(uint32_t a, uint32_t b)
+{
+    const uint32_t al = a & 0xFFFFU;
+    const uint32_t bl = b & 0xFFFFU;
+    const uint32_t ah = a >> 16;
+    const uint32_t bh = b >> 16;
+    const uint32_t m1 = ah * bl;
+    const uint32_t m2 = al * bh;
+    uint32_t lo = al * bl;
+    uint32_t hi = ah * bh;
+    uint32_t t = m1 << 16;
+    lo += t;
+    hi += (m1 >> 16) + (uint32_t)(lo < t);
+    t = m2 << 16;
+    lo += t;
+    hi += (m2 >> 16) + (uint32_t)(lo < t);
+    return ((uint64_t)hi << 32) | lo;
+}
+#else
+static inline uint64_t gear_umul64(uint32_t a, uint32_t b) { return (uint64_t)a * (uint64_t)b; }
+#endif
+
+/* acc + a * b, exactly (the caller bounds the sum). On ARMv6-M, whose MULS gives only the low
+ * 32 bits, GCC's code for the 64-bit form moves every partial product through the high
+ * registers (about 35 instructions per product, measured in the QEMU self-test); this is the
+ * same four 16 x 16 multiplies with the carries chained into acc directly: 19 instructions and
+ * seven low registers. Bit-identical to acc + (int64_t)a * b (tests/test_arm_qemu.py compares
+ * the Cortex-M0 image with the host bit for bit). */
+static inline int64_t gear_mla64(int64_t acc, int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__) && defined(__GNUC__)
+    uint32_t lo = (uint32_t)acc;
+    uint32_t hi = (uint32_t)((uint64_t)acc >> 32);
+    uint32_t ua = (uint32_t)a;
+    uint32_t ub = (uint32_t)b;
+    uint32_t t0;
+    uint32_t t1;
+    uint32_t t2;
+    /* GCC assumes divided syntax for Thumb-1 inline assembly (-masm-syntax-unified is off): the
+     * block switches to unified syntax and back. */
+    __asm__(".syntax unified\n\t"
+            "uxth %[t0], %[a]\n\t"   /* al */
+            "asrs %[a], %[a], #16\n\t" /* ah */
+            "uxth %[t1], %[b]\n\t"     /* bl */
+            "asrs %[b], %[b], #16\n\t" /* bh */
+            "mov %[t2], %[a]\n\t"
+            "muls %[t2], %[b]\n\t" /* ah bh */
+            "muls %[a], %[t1]\n\t" /* ah bl */
+            "muls %[b], %[t0]\n\t" /* al bh */
+            "muls %[t0], %[t1]\n\t" /* al bl, unsigned */
+            "adds %[lo], %[t0]\n\t"
+            "adcs %[hi], %[t2]\n\t"
+            "lsls %[t1], %[a], #16\n\t"
+            "asrs %[a], %[a], #16\n\t"
+            "adds %[lo], %[t1]\n\t"
+            "adcs %[hi], %[a]\n\t"
+            "lsls %[t1], %[b], #16\n\t"
+            "asrs %[b], %[b], #16\n\t"
+            "adds %[lo], %[t1]\n\t"
+            "adcs %[hi], %[b]\n\t"
+            ".syntax divided"
+            : [lo] "+l"(lo), [hi] "+l"(hi), [a] "+l"(ua), [b] "+l"(ub), [t0] "=&l"(t0), [t1] "=&l"(t1), [t2] "=&l"(t2)
+            :
+            : "cc");
+    return (int64_t)(((uint64_t)hi << 32) | lo);
+#else
+    return acc + (int64_t)a * (int64_t)b;
+#endif
+}
+
+/* v / 2^sh rounded (ties up) as an int32, for 1 <= sh <= 31 and a result that fits int32
+ * (the caller's bound): from the 32-bit halves, so that GCC knows the result is a 32-bit value
+ * (a product of it is then one SMULL, not a 64 x 64 multiply). Bit-identical to
+ * (int32_t)((v + 2^(sh-1)) >> sh). */
+static inline int32_t gear_rsh_to32(int64_t v, unsigned sh)
+{
+    const uint64_t r = (uint64_t)v + ((uint64_t)1 << (sh - 1U));
+    return (int32_t)(((uint32_t)r >> sh) | ((uint32_t)(r >> 32) << (32U - sh)));
+}
 
 /* (a * b) / 2^sh, rounded and saturated: a product of two Q numbers back to a Q format. */
 static inline int32_t gear_mul_q(int32_t a, int32_t b, unsigned sh)
@@ -237,8 +420,20 @@ static inline bool gear_num_is_finite(gear_real_t v)
     return true;
 }
 
-/* Host/init helpers (floating point: not for the step path). Saturating, NaN -> 0, +-Inf -> the format limits. */
-static inline gear_real_t gear_num_from_double(double v)
+/* Host/init helpers (floating point: not for the step path). Saturating, NaN -> 0, +-Inf -> the format limits.
+ * On ARMv6-M one out-of-line copy (gear_ctrl.c; soft double is long code there, and the image
+ * must fit 32 KiB), elsewhere inline. */
+#if defined(__ARM_ARCH_6M__)
+gear_real_t gear_num_from_double(double v);
+#define GEAR_NUM_FROM_DOUBLE_BODY 0
+#else
+#define GEAR_NUM_FROM_DOUBLE_BODY 1
+#endif
+#if GEAR_NUM_FROM_DOUBLE_BODY || defined(GEAR_NUM_DEFINE_FROM_DOUBLE)
+#if GEAR_NUM_FROM_DOUBLE_BODY
+static inline
+#endif
+gear_real_t gear_num_from_double(double v)
 {
     const double s = v * (double)((int64_t)1 << GEAR_Q_SIG);
     if (!(s >= -1e300 && s <= 1e300)) { /* NaN or +-Inf */
@@ -252,6 +447,7 @@ static inline gear_real_t gear_num_from_double(double v)
     }
     return (int32_t)((s >= 0.0) ? (s + 0.5) : (s - 0.5));
 }
+#endif
 
 static inline double gear_num_to_double(gear_real_t v) { return (double)v / (double)((int64_t)1 << GEAR_Q_SIG); }
 
