@@ -27,12 +27,16 @@
  * two-sided bound [max(-du_max, -u_max - u_prev), min(du_max, u_max - u_prev)]: 2*Nu - 1 rows.
  * Solver: a dual active-set method (Goldfarb-Idnani, in the form of DAQP: Arnstrom, Bemporad and
  * Axehill 2022) on the dual Hessian D = A H^-1 A', which is constant: init forms it once, a step
- * only moves the bounds (with u_prev) and U*. The step starts from the previous step's working
- * set (its LDL' factor is kept, so the warm start costs one forward and one back substitution),
- * adds the most violated constraint or drops a blocking one, and updates the LDL' factor of
- * D_WW by one row per change (O(Nu^2)); a constraint that is linearly dependent on the working
- * set (normalised pivot below 2^-10) is taken in by the dual step that drops a blocking one.
- * At most qp_iter_max working-set changes per step. Results:
+ * only moves the bounds (with u_prev) and U*. The solver keeps B = (D_WW)^-1 of the working set
+ * W explicitly (packed, in the controller) and changes it by one rank-1 update per working-set
+ * change (O(Nu^2), no factor re-formed), with the working set's optimum alongside; the primal
+ * is formed from the multipliers only where a scan for the most violated row needs it (the rows
+ * are unit vectors and prefix sums: one entry or one running sum per row). Start: the previous
+ * step's working set when its optimum is dual feasible, else the ramp-and-hold set (every move
+ * at its du bound towards the horizon's excess until the u bound is reached, then the u rows at
+ * it; its B follows from H by additions), else cold. A constraint that is linearly dependent
+ * on the working set (normalised pivot below 2^-10) is taken in by the dual step that drops a
+ * blocking one. At most qp_iter_max working-set changes per step. Results:
  *   - finished within the cap: the first move is the exact optimum (to the build's rounding;
  *     tests/test_core_qp_oracle.py: within 1e-5 of quadprog and DAQP);
  *   - capped (GEAR_FLAG_QP_CAPPED): the first move of the last iterate, clipped to its bound, so
@@ -41,7 +45,8 @@
  *     engage above u_max or a tightened u_max): the move is du_max towards the u box,
  *     GEAR_FLAG_INFEASIBLE (and GEAR_FLAG_SATURATED) are set and the warm start is cleared.
  * The unconstrained solution is checked first and returned exactly when it is feasible. Nothing
- * persists from step to step but the working set (indices, sides, LDL' factor of the constant D):
+ * persists from step to step but the working set (indices, sides, its B, and the count of B's
+ * updates, which forces a fresh start after 48 of them so that B's rounding cannot accumulate):
  * no multiplier or sum can grow over time. Validated range: lambda >= 1e-3 (the smallest
  * normalised pivot of any independent working set is then >= 8e-3, 8x the dependence threshold,
  * for the default model; checked by enumeration in the tests); init refuses smaller lambda with
@@ -115,42 +120,71 @@ typedef int32_t gear_qm_t; /* a QP matrix entry: mantissa, value = m * 2^-shift 
 typedef gear_real_t gear_qm_t;
 #endif
 
+/* The step's vectors, kept in the controller instead of on the stack (gear_ctrl_step's stack
+ * is bounded, ./gear size). The law's signals are dead once the moves U* are formed, and the
+ * QP's vectors live only within one solve, so the two share their storage. Fixed build:
+ * bounds, U* and U in Q23, multipliers and beta in Q27. */
 typedef struct {
-    /* Field order: what the unconstrained step reads comes first, so that on Cortex-M every
-     * access is one load with an immediate offset (VLDR reaches 1020 bytes). */
-    uint8_t nu, na, ndu; /* moves; dy terms (na) and da terms (nb + d) of the law */
-    uint8_t nrows;       /* rows of the law evaluated per step: 1, or nu when constrained */
-    uint8_t nc;          /* QP rows 2*nu - 1 when constrained, else 0 */
-    uint8_t primed;      /* 0 until the first step after reset */
-    uint8_t fast;        /* primed, unconstrained, na = 2, nb + d = 1: the specialised step */
-    uint8_t shift0;      /* fixed: row 0's gain shift (1..31 for the fast path), float: 0 */
-    gear_real_t u_max, du_max;
-    gear_real_t y_prev, u_prev; /* last y, last applied u */
+    gear_real_t lo0, hi0, ulo, uhi, dmax; /* bounds: row 0, u rows, du rows (+-dmax) */
+    gear_real_t ustar[GEAR_GPC_NU_MAX];   /* the last QP's U* */
+    union {
+        gear_real_t sig[GEAR_GPC_NK_MAX]; /* the law's signals (gear_step_inl.h), before the QP */
+        struct {
+            gear_real_t u[GEAR_GPC_NU_MAX];    /* the primal iterate */
+            gear_real_t mu[GEAR_GPC_NU_MAX];   /* the multipliers (>= 0: oriented by side), ws order */
+            gear_real_t mus[GEAR_GPC_NU_MAX];  /* the working set's own optimum */
+            gear_real_t beta[GEAR_GPC_NU_MAX]; /* B S D_Wc s_c of the constraint c being added */
+            gear_real_t tmp[GEAR_GPC_NU_MAX];  /* the kernels' scratch vector */
+        };
+    };
+    uint16_t mask; /* working-set membership */
+    uint8_t range; /* fixed: a value was clamped (the result is not exact) */
+} gear_gpc_qpws_t;
+#ifndef __cplusplus
+_Static_assert(GEAR_GPC_NK_MAX <= 5 * GEAR_GPC_NU_MAX, "the signals fit the QP's vectors");
+#endif
+
+typedef struct {
+    /* Field order: what the fast step reads first, so that on Cortex-M each access is one load
+     * with a short immediate offset. */
+    gear_real_t y_prev, u_prev;        /* last y, last applied u */
     gear_real_t dyh[GEAR_GPC_NA_MAX];  /* dy(t-1), dy(t-2), ... (na - 1 used) */
-    gear_real_t dah[GEAR_GPC_NDU_MAX]; /* da(t-1), da(t-2), ... (nb + d - 1 used) */
+    gear_real_t u_max, du_max;
 #if GEAR_FIXED_POINT
+    /* The fast step (gear_step_inl.h) in one accumulator: acc = bias + sum_j k[0][j] sig_j +
+     * m_ua u_applied = 2^shift0 (u + u_max) + r, 0 <= r < 2^shift0, with m_ua = 2^shift0 and
+     * bias = 2^(shift0-1) + u_max 2^shift0 (the rounding of du and the offset); |u| <= u_max
+     * exactly when 0 <= acc < lim = (2 u_max + 1) 2^shift0, one unsigned comparison. */
+    int64_t fast_bias;
+    uint64_t fast_lim;
+    int32_t fast_mua;
+    uint8_t shift0; /* row 0's gain shift (1..28 for the fast step) */
     int32_t k[GEAR_GPC_NU_MAX][GEAR_GPC_NK_MAX]; /* mantissas < 2^28, value = m * 2^-shift[i] */
     uint8_t shift[GEAR_GPC_NU_MAX];
 #else
     gear_real_t k[GEAR_GPC_NU_MAX][GEAR_GPC_NK_MAX];
 #endif
+    gear_real_t dah[GEAR_GPC_NDU_MAX]; /* da(t-1), da(t-2), ... (nb + d - 1 used) */
+    uint8_t nu, na, ndu; /* moves; dy terms (na) and da terms (nb + d) of the law */
+    uint8_t nrows;       /* rows of the law evaluated per step: 1, or nu when constrained */
+    uint8_t nc;          /* QP rows 2*nu - 1 when constrained, else 0 */
+    uint8_t primed;      /* 0 until the first step after reset */
+    uint8_t fast;        /* primed, unconstrained, na = 2, nb + d = 1: the specialised step */
     /* ---- constrained QP (nc > 0) ---- */
     uint16_t qp_iter_max;
     uint16_t qp_flags, qp_iterations; /* the last constrained step's result */
-    uint8_t d_shift, l_shift;         /* fixed: formats of dq and l (value = m * 2^-shift) */
+    uint8_t d_shift, b_shift;         /* fixed: formats of dq and bq (value = m * 2^-shift) */
     uint8_t nw;                       /* working set size (warm start), <= nu */
-    uint8_t ws[GEAR_GPC_NU_MAX];      /* working set: constraint indices, in factor order */
+    uint8_t qage;                     /* updates of bq since it was built from an empty set */
+    uint8_t qp_general;               /* test hook: 1 = always the general solve (gear_gpc_qp_path) */
+    uint8_t ws[GEAR_GPC_NU_MAX];      /* working set: constraint indices (any order) */
     int8_t side[GEAR_GPC_NU_MAX];     /* +1: at the upper bound, -1: at the lower */
-    gear_qm_t dq[GEAR_GPC_NC_MAX][GEAR_GPC_NC_MAX]; /* dual Hessian D = A H^-1 A' */
-    gear_qm_t dthr[GEAR_GPC_NC_MAX];                /* 2^-10 D_cc: the dependence threshold */
-    gear_qm_t l[GEAR_GPC_NU_MAX][GEAR_GPC_NU_MAX];  /* unit lower factor of D_WW = L diag(d) L' */
-#if GEAR_FIXED_POINT
-    int32_t inv_d_m[GEAR_GPC_NU_MAX]; /* 1/d_k = inv_d_m * 2^-inv_d_sh, inv_d_m in [2^30, 2^31) */
-    uint8_t inv_d_sh[GEAR_GPC_NU_MAX];
-#else
-    gear_real_t inv_d[GEAR_GPC_NU_MAX];
-#endif
-    gear_real_t z[GEAR_GPC_NC_MAX]; /* the last QP's constraint values at U* (z[0..nu-1] = U*) */
+    gear_qm_t dq[GEAR_GPC_NC_MAX][GEAR_GPC_NC_MAX]; /* dual Hessian D = A H^-1 A' (constant) */
+    gear_qm_t bq[GEAR_GPC_NU_MAX * (GEAR_GPC_NU_MAX + 1) / 2]; /* B = (S D_WW S)^-1 in ws order,
+                                                                 packed lower triangle (row a at
+                                                                 a(a+1)/2), S = diag(side) */
+    gear_qm_t hq[GEAR_GPC_NU_MAX * (GEAR_GPC_NU_MAX + 1) / 2]; /* H = G'G + lambda I, packed */
+    gear_gpc_qpws_t qw;                                        /* the step's vectors */
 } gear_gpc_t;
 
 /* The QP of the last constrained step in double, for tests and benchmarks (host helper):
@@ -173,7 +207,9 @@ typedef struct {
 
 /* Fills cfg with the defaults: exact ZOH model at Ts = 0.01 (a = [1, -1.99821827, 0.99820162],
  * b = [0.00999103, -0.00999103]), d = 0, N1 = d+1, N2 = 20, Nu = 5, lambda = 0.1, x_gain = 0.2,
- * unconstrained, u_max = 4 (torque frame range), du_max = 4, qp_iter_max = 16. */
+ * unconstrained, u_max = 4 (torque frame range), du_max = 4, qp_iter_max = 10 (the tight closed
+ * loop needs at most 9 working-set changes, random states beyond 10 in 0.04 %: the cap bounds the
+ * worst case, tests/test_core_qp_oracle.py). */
 void gear_gpc_default_cfg(gear_gpc_cfg_t *cfg);
 
 /* Validates cfg and computes the design in double. Returns 0, -GEAR_EINVAL (cfg out of range),
@@ -220,6 +256,11 @@ gear_real_t gear_gpc_qp_solve(gear_gpc_t *g, const gear_real_t *ustar, gear_real
  * working set before each instance, else each starts from the previous one's. Writes the first
  * moves du[n], and when non-NULL flags[n], iterations[n], the QP as the core held it:
  * ustar_core[n x nu], lo[n x nc], hi[n x nc]. Returns 0 or -GEAR_EINVAL. */
+/* gear_gpc_qp_path: general != 0 makes g's solves take the general code path instead of the one
+ *   specialised for nu = GEAR_GPC_QP_FAST_NU (gear_gpc.c; the same source and, in the fixed build,
+ *   the same bits: for tests); returns 1 when g's solves now take the specialised path, 0 when not,
+ *   -GEAR_EINVAL for NULL. Init clears the choice, reset keeps it. */
+int gear_gpc_qp_path(gear_gpc_t *g, int general);
 int gear_gpc_qp_solve_batch(gear_gpc_t *g, unsigned n, const double *ustar, const double *u_prev, int warm,
                             double *du, uint16_t *flags, uint16_t *iterations, double *ustar_core, double *lo,
                             double *hi);
