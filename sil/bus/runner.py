@@ -55,7 +55,7 @@ from sil.bus import RunError
 from sil.bus.faults import Fault, Injector
 from sil.bus.firmware import Firmware
 from sil.bus.framelog import FrameLog
-from sil.bus.socket import ANC_SIZE, FRAME, MSG_CONFIRM, TIMESPEC, RawBus, check_iface_up, sleep_until_ns
+from sil.bus.socket import ANC_SIZE, FRAME, MSG_CONFIRM, TIMESPEC, FrameBus, RawBus, sleep_until_ns
 from sil.bus.supervisor import DriverConfig, TorqueSupervisor
 from sil.contract.dbc import decode_signals, to_counts
 from sil.contract.e2e import Cause, Channel, Supervision
@@ -130,8 +130,19 @@ class RunResult:
 class Runner:
     """Runs one configuration and writes ``trace.csv``, ``frames.log``, ``frames.blf``, ``run.json``."""
 
-    def __init__(self, cfg: RunConfig, out: Path, firmware: Firmware | None, *, uml: bool = False) -> None:
+    def __init__(
+        self,
+        cfg: RunConfig,
+        out: Path,
+        firmware: Firmware | None,
+        *,
+        uml: bool = False,
+        bus_factory: Callable[[list[int]], FrameBus] | None = None,
+    ) -> None:
         self.cfg = cfg
+        #: Lock-step on another link than SocketCAN (a PIL target's SLCAN link, sil/bus/pil.py): makes
+        #: the bus from the IDs to receive (our own frames of those IDs echoed).
+        self.bus_factory = bus_factory
         self.uml = uml
         self.out = out
         self.firmware = firmware
@@ -214,7 +225,7 @@ class Runner:
         self._enabled, self._scheduled = want, scheduled
         return want
 
-    def _send(self, bus: RawBus, can_id: int, data: bytes, log: bool = True) -> bool:
+    def _send(self, bus: FrameBus, can_id: int, data: bytes, log: bool = True) -> bool:
         """Send and log one frame (``log``: False for a frame our receive socket logs, as it gets the
         second node's frames at the IDs it listens to); False when the send failed while the bus is
         down (a fault)."""
@@ -255,7 +266,7 @@ class Runner:
         (self.out / "config.json").write_text(json.dumps(cfg.as_dict(), indent=2, default=str) + "\n")
         trace = TraceWriter(self.out / "trace.csv")
         log: FrameLog | None = None
-        bus: RawBus | None = None
+        bus: FrameBus | None = None
         node: RawBus | None = None
         error: str | None = None
         t_start = time.monotonic()
@@ -268,7 +279,8 @@ class Runner:
             c = self.codec
             if cfg.mode == "lockstep":
                 # our tick echoed (it delimits a sample), the firmware's frames; nothing else
-                bus = RawBus(cfg.iface, [c.torque.frame_id, c.status_id, c.tick.frame_id], own=True)
+                ids = [c.torque.frame_id, c.status_id, c.tick.frame_id]
+                bus = self.bus_factory(ids) if self.bus_factory else RawBus(cfg.iface, ids, own=True)
             else:
                 # the firmware's frames only, a small queue: a flood is dropped by the kernel
                 bus = RawBus(cfg.iface, [c.torque.frame_id, c.status_id], own=False, rcvbuf=4096)
@@ -298,6 +310,7 @@ class Runner:
                 if cfg.mode == "lockstep":
                     self._lockstep(bus, node, log, trace, latencies, bar)
                 else:
+                    assert isinstance(bus, RawBus)
                     self._realtime(bus, log, trace, latencies, wakes, bar)
             finally:
                 gc.enable()
@@ -373,11 +386,11 @@ class Runner:
             pages[f"page{int(sig['Page'])}"] = {k: float(v) for k, v in sig.items() if k not in ("CRC",)}
         return pages
 
-    def _wait_ready(self, bus: RawBus, log: FrameLog, timeout_s: float = 10.0) -> None:
+    def _wait_ready(self, bus: FrameBus, log: FrameLog, timeout_s: float = 10.0) -> None:
         """Wait for the firmware's hello (its first torque frame: in lock-step it steps once by itself
         when it starts, in real time it ticks), so that no frame is sent before its socket is bound."""
         assert self.firmware is not None
-        bus.sock.settimeout(0.05)
+        bus.settimeout(0.05)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             got = bus.recv()
@@ -391,12 +404,12 @@ class Runner:
             if can_id == self.codec.torque.frame_id and not own:
                 return
         self.firmware.check_alive()
-        raise RunError(f"the firmware sent no frame on {self.cfg.iface} within {timeout_s:g} s of its start")
+        raise RunError(f"the firmware sent no frame on {bus.iface} within {timeout_s:g} s of its start")
 
-    def _drain(self, bus: RawBus, log: FrameLog, wait_s: float) -> None:
+    def _drain(self, bus: FrameBus, log: FrameLog, wait_s: float) -> None:
         """Log what is still queued (frames that arrived after the last sample)."""
         try:
-            bus.sock.settimeout(wait_s)
+            bus.settimeout(wait_s)
             while (got := bus.recv()) is not None:
                 can_id, data, ts, own = got
                 log.add(ts, can_id, data, not own)
@@ -414,7 +427,7 @@ class Runner:
     def _event(self, kind: str, what: str, k: int) -> None:
         self.events.append({"sample": k, "tau": k * SAMPLE_TIME, "kind": kind, "what": what})
 
-    def _events(self, k: int, bus: RawBus) -> None:
+    def _events(self, k: int, bus: FrameBus) -> None:
         inj = self.injector
         assert inj is not None
         fw = self.firmware
@@ -456,7 +469,7 @@ class Runner:
             )
         self._fw_dead = True
 
-    def _restart_firmware(self, bus: RawBus, k: int) -> None:
+    def _restart_firmware(self, bus: FrameBus, k: int) -> None:
         fw = self.firmware
         if fw is None or self._log is None:
             return
@@ -469,7 +482,13 @@ class Runner:
     # -- lock-step
 
     def _lockstep(
-        self, bus: RawBus, node: RawBus | None, log: FrameLog, trace: TraceWriter, lat: list[float], bar: Any
+        self,
+        bus: FrameBus,
+        node: RawBus | None,
+        log: FrameLog,
+        trace: TraceWriter,
+        lat: list[float],
+        bar: Any,
     ) -> None:
         """One sample per exchange: our command (every 10 samples) and state frame, the injector's
         forgeries, then the SIL tick, on which the firmware steps once; its answer is the first torque
@@ -484,7 +503,7 @@ class Runner:
         )
         tick_id = c.tick.frame_id
         listened = (torque_id, status_id, tick_id)  # our receive socket gets (and logs) these
-        recvmsg = bus.sock.recvmsg
+        recvmsg = bus.recvmsg
         unpack = FRAME.unpack
         add = log.add
         counts = self.counts
@@ -553,7 +572,7 @@ class Runner:
                         break
                     if self._bus_down:
                         break
-                    check_iface_up(cfg.iface)
+                    bus.check_up()
                     raise RunError(
                         f"no answer to the tick of sample {k} (tau {tau:.2f}) within {cfg.timeout_s:g} s: "
                         "the firmware is silent"

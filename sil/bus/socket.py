@@ -13,6 +13,7 @@ import ctypes.util
 import socket
 import struct
 from pathlib import Path
+from typing import Any, Protocol
 
 import can
 
@@ -22,6 +23,25 @@ FRAME = struct.Struct("=IB3x8s")  # struct can_frame
 TIMESPEC = struct.Struct("@ll")  # struct timespec of SO_TIMESTAMPNS
 ANC_SIZE = socket.CMSG_SPACE(TIMESPEC.size)
 MSG_CONFIRM = 0x800  # recvmsg flag of our own frames echoed back (CAN_RAW_RECV_OWN_MSGS)
+
+
+class FrameBus(Protocol):
+    """What the plant runner's lock-step loop needs of a bus: :class:`RawBus` on SocketCAN, or the
+    SLCAN link of a processor-in-the-loop target (sil/bus/pil.py). ``recvmsg`` has the raw socket's
+    contract (``struct can_frame`` bytes, SO_TIMESTAMPNS ancillary data, MSG_CONFIRM for our own
+    frames, TimeoutError when nothing came in time)."""
+
+    iface: str
+
+    def send(self, can_id: int, data: bytes) -> None: ...
+    def recv(self) -> tuple[int, bytes, float, bool] | None: ...
+    def recvmsg(
+        self, bufsize: int, ancbufsize: int
+    ) -> tuple[bytes, list[tuple[int, int, bytes]], int, Any]: ...
+    def settimeout(self, timeout_s: float) -> None: ...
+    def set_recv_timeout(self, timeout_s: float) -> None: ...
+    def check_up(self) -> None: ...
+    def close(self) -> None: ...
 
 
 class RawBus:
@@ -48,6 +68,11 @@ class RawBus:
         if rcvbuf is not None:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
         self.iface = iface
+        self.recvmsg = self.sock.recvmsg  # the hot path: the socket's own method
+        self.settimeout = self.sock.settimeout
+
+    def check_up(self) -> None:
+        check_iface_up(self.iface)
 
     def send(self, can_id: int, data: bytes) -> None:
         try:

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from sil.bus.firmware import Firmware, firmware_path
+from sil.bus.pil import TARGETS
 from sil.bus.runner import RunConfig
 from sil.cli.options import (
     Formatter,
@@ -39,6 +40,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
         "run", help="one SIL run: plant runner + firmware over vcan", formatter_class=Formatter
     )
     r.add_argument("--out", type=Path, required=True, help="output directory")
+    r.add_argument(
+        "--target",
+        choices=TARGETS,
+        default="sil",
+        help="sil: the gear_fw process over vcan; pil-m4: the application image on the Cortex-M4 in QEMU "
+        "(mps2-an386), lock-step over SLCAN on its UART (sil/bus/pil.py); pil-m0: on the Cortex-M0 "
+        "(microbit, fixed point)",
+    )
     add_scenario(r)
     add_bus(r, mode=True)
     add_integrator(r)
@@ -168,6 +177,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     build = args.build or build_dir()
     cfg = run_config(args)
     check_firmware(build, cfg.numeric, cfg.tuning)
+    if args.target != "sil":  # QEMU runs natively: no vcan, no user-mode Linux
+        from sil.bus.pil import run_pil
+
+        pil_status = run_pil(cfg, args.out, build, args.target)
+        if args.bus_only or pil_status != 0:
+            return pil_status
+        return analyse_and_plot(args.out, f"{cfg.controller.upper()} ({args.target})", build)
     if not args.bus_only:
         elsewhere, status = in_guest_or_native(
             ["run", *strip_argv(sys.argv[1:]), "--bus-only", "--out", str(args.out.resolve())], args.iface

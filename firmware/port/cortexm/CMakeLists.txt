@@ -22,6 +22,8 @@ set(GEAR_CLOCK "" CACHE STRING
     "STM32 clock source: crystal (8 MHz HSE crystal), bypass (8 MHz clock on OSC_IN, e.g. a Nucleo's ST-LINK MCO), \
 hsi (internal RC); empty: the board's default (gear_board.h)")
 set_property(CACHE GEAR_CLOCK PROPERTY STRINGS "" crystal bypass hsi)
+option(GEAR_PIL "mps2-an386, microbit: the processor-in-the-loop application image (SLCAN on the UART, \
+pil/) instead of the self-test" OFF)
 
 set(_boards_m4 stm32f405 mps2-an386)
 set(_boards_m0 stm32f072 microbit)
@@ -51,6 +53,14 @@ if(GEAR_BOARD MATCHES "^stm32")
     set(_image app)
 else()
     set(_image selftest)
+endif()
+if(GEAR_PIL)
+    # pil/gear_pil_uart.h: UART drivers for the QEMU boards (CMSDK UART0, nRF51 UART0).
+    if(NOT GEAR_BOARD STREQUAL "mps2-an386" AND NOT GEAR_BOARD STREQUAL "microbit")
+        message(FATAL_ERROR "GEAR_PIL=ON is supported on the QEMU boards mps2-an386 and microbit only (their UART "
+            "carries SLCAN); ${GEAR_BOARD} has no PIL UART driver")
+    endif()
+    set(_image pil)
 endif()
 set(_clock_def "")
 if(GEAR_CLOCK STREQUAL "crystal")
@@ -100,6 +110,12 @@ if(_image STREQUAL "app")
     list(APPEND _sources ${PORT}/gear_clock.c ${_clock} ${PORT}/gear_bxcan.c ${PORT}/gear_bxcan_timing.c
         ${PORT}/gear_tick.c ${PORT}/gear_iwdg.c ${PORT}/gear_boot.c ${PORT}/gear_app_main.c)
     set(_name gear_${_board_id}_${GEAR_NUMERIC})
+elseif(_image STREQUAL "pil")
+    # The application main in lock-step with the SLCAN driver behind gear_bxcan.h (pil/gear_slcan.h).
+    list(APPEND _inc ${PORT}/pil)
+    list(APPEND _sources ${PORT}/gear_semihost.c ${PORT}/gear_tick.c ${PORT}/pil/gear_slcan.c
+        ${PORT}/pil/gear_pil_main.c)
+    set(_name gear_pil_${_board_id}_${GEAR_NUMERIC})
 else()
     # Self-test vectors from the host build (tools/gear_vectors_host.c, compiled with the host
     # compiler and linked to the host core library of the same numeric build).
@@ -150,6 +166,9 @@ add_executable(${_name} ${_sources})
 set_target_properties(${_name} PROPERTIES SUFFIX ".elf")
 target_include_directories(${_name} PRIVATE ${_inc})
 target_compile_definitions(${_name} PRIVATE GEAR_FIXED_POINT=${_fixed} GEAR_BOARD_${_board_macro}=1 ${_clock_def})
+if(_image STREQUAL "pil")
+    target_compile_definitions(${_name} PRIVATE GEAR_PIL=1)
+endif()
 # -fstack-usage and -fcallgraph-info=su: per-function frames and call edges for the stack bound
 # of tests/bench/arm_size.py.
 target_compile_options(${_name} PRIVATE -fstack-usage -fcallgraph-info=su)

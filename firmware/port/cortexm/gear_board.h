@@ -40,12 +40,24 @@
 #define GEAR_BOARD_IRQ_COUNT 32u
 #define GEAR_BOARD_CORE_HZ 25000000u
 #define GEAR_BOARD_HAS_CAN 0
+#if defined(GEAR_PIL)
+/* The PIL image (pil/gear_slcan.h): SLCAN on CMSDK UART0, whose RX interrupt (IRQ 0) and the
+ * UART0..2 overrun interrupt (IRQ 12) take the bxCAN RX0 and SCE vectors' places. */
+#define GEAR_BOARD_IRQN_CAN_RX0 0u
+#define GEAR_BOARD_IRQN_CAN_SCE 12u
+#endif
 #elif defined(GEAR_BOARD_MICROBIT)
 /* QEMU microbit (nRF51822, Cortex-M0): 32 interrupts; QEMU's SysTick runs at 16 MHz. */
 #define GEAR_BOARD_NAME "microbit"
 #define GEAR_BOARD_IRQ_COUNT 32u
 #define GEAR_BOARD_CORE_HZ 16000000u
 #define GEAR_BOARD_HAS_CAN 0
+#if defined(GEAR_PIL)
+/* The PIL image (pil/gear_slcan.h): SLCAN on UART0, whose one interrupt (ID 2: RXDRDY and ERROR)
+ * takes the bxCAN RX0 vector's place (one shared vector, as on the STM32F072). */
+#define GEAR_BOARD_IRQN_CAN_RX0 2u
+#define GEAR_BOARD_IRQN_CAN_SCE 2u
+#endif
 #else
 #error "define one GEAR_BOARD_* (STM32F405, STM32F072, MPS2_AN386, MICROBIT)"
 #endif

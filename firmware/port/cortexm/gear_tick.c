@@ -14,8 +14,7 @@ static gear_tick_stats_t stats;
 
 void gear_isr_systick(void) { periods++; }
 
-/* Core cycles since start, modulo 2^32 (differences are valid for up to 25 s at 168 MHz). */
-static uint32_t now_cycles(void)
+uint32_t gear_tick_now_cycles(void)
 {
     for (;;) {
         uint32_t p1 = periods;
@@ -67,11 +66,11 @@ uint32_t gear_tick_wait(void)
     return n;
 }
 
-void gear_tick_begin(void) { begin_cycles = now_cycles(); }
+void gear_tick_begin(void) { begin_cycles = gear_tick_now_cycles(); }
 
 bool gear_tick_end(void)
 {
-    uint32_t us = (now_cycles() - begin_cycles) / cycles_per_us;
+    uint32_t us = (gear_tick_now_cycles() - begin_cycles) / cycles_per_us;
     stats.steps++;
     stats.last_us = us;
     if (us > stats.max_us) {

@@ -39,5 +39,8 @@ void gear_tick_begin(void);
 /* Ends the step; returns true when it met the deadline. */
 bool gear_tick_end(void);
 void gear_tick_stats(gear_tick_stats_t *out);
+/* Core cycles since gear_tick_start, modulo 2^32 (differences are valid for up to 25 s at 168 MHz);
+ * O(1), callable from any priority. */
+uint32_t gear_tick_now_cycles(void);
 
 #endif /* GEAR_TICK_H */

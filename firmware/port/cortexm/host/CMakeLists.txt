@@ -16,3 +16,11 @@ foreach(board stm32f405 stm32f072)
     target_link_libraries(test_boot_sim_${board} PRIVATE gear_check gear_warnings)
     add_test(NAME cortexm_boot_sim_${board} COMMAND test_boot_sim_${board})
 endforeach()
+
+# The PIL's SLCAN driver (pil/gear_slcan.c) on a simulated CMSDK UART (test_slcan_sim.c): the receive
+# overrun and the full ring that QEMU's UART model cannot produce.
+add_executable(test_slcan_sim test_slcan_sim.c ${PORT}/pil/gear_slcan.c)
+target_include_directories(test_slcan_sim PRIVATE ${PORT} ${PORT}/pil)
+target_compile_definitions(test_slcan_sim PRIVATE GEAR_HOST_SIM=1 GEAR_BOARD_MPS2_AN386=1)
+target_link_libraries(test_slcan_sim PRIVATE gear_check gear_warnings)
+add_test(NAME cortexm_slcan_sim COMMAND test_slcan_sim)
