@@ -365,7 +365,7 @@ def summarise(rounds: list[dict[str, Any]], scenarios: list[str]) -> dict[str, A
             ),
             "plant_wake_p99_flood_over_clean": (
                 m["plant_wake_p99_us"] / clean["plant_wake_p99_us"]
-                if clean.get("plant_wake_p99_us")
+                if clean.get("plant_wake_p99_us") and m.get("plant_wake_p99_us") is not None
                 else None
             ),
         }

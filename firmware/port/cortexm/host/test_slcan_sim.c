@@ -16,8 +16,6 @@ static struct {
     uintptr_t addr[SIM_REGS];
     uint32_t value[SIM_REGS];
     unsigned n;
-    char tx[4096];
-    unsigned tx_n;
 } sim;
 
 static unsigned slot(uintptr_t addr)
