@@ -96,6 +96,9 @@ class RunConfig(Scenario):
     #: The host disengages the controller while the actuator side's supervision is not OK (module
     #: docstring): a controller must not integrate against an actuator that does not follow it.
     host_reaction: bool = True
+    #: Real time: the plant runner's SCHED_FIFO priority (0: SCHED_OTHER). Below gear_fw's 80: the
+    #: plant is the rig's real-time side too, and a flood's sender must not take its processor.
+    rt_priority: int = 70
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -105,6 +108,7 @@ class RunConfig(Scenario):
             check_range("stop_sending_at", self.stop_sending_at, 0.0, self.duration)
         check_int("fault_seed", self.fault_seed, 0, 2**63)
         check_int("rx_budget", self.rx_budget, 1, 100000)
+        check_int("rt_priority", self.rt_priority, 0, 99)
         if self.faults and self.mode != "lockstep":
             raise ParameterError(
                 "faults are injected in lock-step runs only (real-time floods: bench_flood)", "faults"
@@ -190,6 +194,7 @@ class Runner:
         self._cmd_seq = 0
         self._enabled = False  # the Enable of the last GearCommand sent
         self._scheduled = False  # whether the engage time had come at the last GearCommand
+        self.sched = "SCHED_OTHER"  # the real-time loop's policy (run.json)
         self._tick_counter = 0
         self._log: FrameLog | None = None
         self._fw_dead = False
@@ -324,7 +329,12 @@ class Runner:
                     self._lockstep(bus, node, log, trace, latencies, bar)
                 else:
                     assert isinstance(bus, RawBus)
-                    self._realtime(bus, log, trace, latencies, wakes, bar)
+                    self.sched = self._real_time_priority()
+                    try:
+                        self._realtime(bus, log, trace, latencies, wakes, bar)
+                    finally:
+                        if self.sched != "SCHED_OTHER":
+                            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
             finally:
                 gc.enable()
                 loop_s = time.monotonic() - t_loop
@@ -370,6 +380,7 @@ class Runner:
                 "status_channel": self.status_channel.summary(),
                 "events": self.events,
                 "uml": self.uml,
+                "sched": self.sched,
             },
         )
         if error is not None:
@@ -645,6 +656,22 @@ class Runner:
                 bar.update(1000)
 
     # -- real time
+
+    def _real_time_priority(self) -> str:
+        """SCHED_FIFO at cfg.rt_priority for this thread where permitted, else a message (as gear_fw
+        does) and SCHED_OTHER; returns the policy in force, for run.json."""
+        prio = self.cfg.rt_priority
+        if prio == 0:
+            return "SCHED_OTHER"
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        except (PermissionError, OSError) as exc:
+            print(
+                f"gear-sil run: SCHED_FIFO {prio} not permitted ({exc.strerror}): SCHED_OTHER",
+                file=sys.stderr,
+            )
+            return "SCHED_OTHER"
+        return f"SCHED_FIFO {prio}"
 
     def _realtime(
         self, bus: RawBus, log: FrameLog, trace: TraceWriter, lat: list[float], wakes: list[float], bar: Any

@@ -269,6 +269,9 @@ def add_bus(p: argparse.ArgumentParser, *, mode: bool) -> None:
     if mode:
         field_option(g, "--mode", RunConfig, "mode", "lock-step (deterministic) or real time", choices=MODES)
         field_option(
+            g, "--rt-priority", RunConfig, "rt_priority", "real time: SCHED_FIFO priority (0: none)", type=int
+        )
+        field_option(
             g,
             "--stop-sending-at",
             RunConfig,

@@ -65,6 +65,7 @@ def run_config(args: argparse.Namespace, **override: Any) -> RunConfig:
         progress=not args.no_progress,
         mode=getattr(args, "mode", "lockstep"),
         stop_sending_at=getattr(args, "stop_sending_at", None),
+        rt_priority=getattr(args, "rt_priority", RunConfig.rt_priority),
     )
     kw.update(override)
     return RunConfig(**kw)
