@@ -431,10 +431,13 @@ class Runner:
         raise RunError(f"the firmware sent no frame on {bus.iface} within {timeout_s:g} s of its start")
 
     def _drain(self, bus: FrameBus, log: FrameLog, wait_s: float) -> None:
-        """Log what is still queued (frames that arrived after the last sample)."""
+        """Log what is still queued (frames that arrived after the last sample): until the bus has
+        been quiet for ``wait_s``, or for at most 20 x ``wait_s`` in all (a flood that goes on after
+        the run must not keep it from ending)."""
+        end = time.monotonic() + 20 * wait_s
         try:
             bus.settimeout(wait_s)
-            while (got := bus.recv()) is not None:
+            while time.monotonic() < end and (got := bus.recv()) is not None:
                 can_id, data, ts, own = got
                 log.add(ts, can_id, data, not own)
                 if can_id == self.codec.status_id and not own:
