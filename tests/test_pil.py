@@ -148,7 +148,9 @@ def test_pil_run_chaos_before_and_control_after(
     # the image stepped once per tick (plus its hello) and took every frame the runner sent
     assert s["ticks"] == r.run["samples"] + 1 and s["tick_rejected"] == 0
     assert s["state_rx"] == c["state_sent"] and s["command_rx"] == c["command_sent"]
-    assert s["rejected_rx"] == 0 and s["malformed"] == 0 and s["deadline_misses"] == 0
+    assert s["rejected_rx"] == 0 and s["malformed"] == 0
+    # a miss can only be the emulated clock seen a whole period off (gear_pil_main.c), never a slow step
+    assert s["deadline_misses"] == s["clock_glitches"] <= 2 and s["app_deadline_misses"] == 0, s
     m = analyse(r.out, build=build_dir)
     lyap = m["lyapunov"]
     assert lyap["before_max_abs_u"] == 0.0  # OFF before engagement: the torque is the safe 0

@@ -27,6 +27,7 @@ Public API::
 from __future__ import annotations
 
 import collections
+import dataclasses
 import json
 import re
 import shutil
@@ -192,6 +193,7 @@ class SlcanLink:
         self._rx = b""
         self._tx: list[bytes] = []
         self._eof = False
+        self._lowat = 1
         self.counts = {"rx_lines": 0, "acks": 0, "bells": 0, "other_lines": 0}
 
     def connect(self, timeout_s: float, alive: Firmware) -> None:
@@ -236,6 +238,18 @@ class SlcanLink:
             self._tx.clear()
             self._write(out)
 
+    def _want(self) -> int:
+        """Bytes to wait for (SO_RCVLOWAT, which poll honours on TCP): the rest of a frame line once its
+        DLC has come, else 1. QEMU's UART sends one byte per segment; without it the host would wake
+        for each of them, and on two cores those wake-ups take the CPU from QEMU's own threads."""
+        r = self._rx
+        if r[:1] != b"t":
+            return 1
+        if len(r) < 5:
+            return 5 - len(r)
+        dlc = r[4] - 0x30
+        return max(1, 5 + 2 * dlc + 1 - len(r)) if 0 <= dlc <= 8 else 1
+
     def _line(self, deadline: float) -> bytes | None:
         """The next line from the image (without its CR), or None at the deadline or EOF."""
         while not self._lines:
@@ -245,6 +259,10 @@ class SlcanLink:
             if left <= 0:
                 return None
             self.sock.settimeout(left)
+            want = self._want()
+            if want != self._lowat:
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVLOWAT, want)
+                self._lowat = want
             try:
                 chunk = self.sock.recv(65536)
             except TimeoutError:
@@ -433,6 +451,8 @@ def run_pil(cfg: Any, out: Path, build: Path, target: str) -> int:
                 "the PIL image runs the default tuning (gear_app_default_cfg, compiled in): "
                 "drop the --gpc-*/--smc-* options or run --target sil"
             )
+        # the bus's name in the logs and the report: the target (frames.log is candump's format)
+        cfg = dataclasses.replace(cfg, iface=target)
         fw, link = make_pil(target, cfg.numeric, build, out)
 
         def factory(ids: list[int]) -> SlcanLink:

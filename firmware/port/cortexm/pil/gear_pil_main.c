@@ -27,7 +27,12 @@
  * the emulated time of a sleep (-icount sleep=on: the host's time) up to a timer's deadline at
  * once, and on some wake-ups after the guest has read the clock, which would count a whole
  * SysTick period of sleep as work; a period of ~10^4 instructions meets a SysTick boundary by its own
- * work with a probability of ~10^-3.
+ * work with a probability of ~10^-3. For the same reason the SysTick clock read (gear_tick_now_cycles)
+ * is seen a whole period off about once in 10^4..10^5 periods (a jump in emulated time between the
+ * counter and the period count); a period or step measured at a whole SysTick period or more (or
+ * below zero) cannot be work of this image (10 ms = 10^7 instructions), so it is left out too, and
+ * such a step is counted as a clock glitch rather than reported as a deadline miss to the application
+ * (gear_tick's own count, deadline_misses, still has it).
  * The application's part of a period (app_counts) is what a period costs on the chip with its CAN
  * peripheral, where a frame arrives whole: gear_app_on_frame for each received frame (E2E check,
  * supervision, decoding) and the step (gear_app_note_port, gear_app_tick: supervision, controller,
@@ -88,6 +93,7 @@ typedef struct {
     uint64_t app_counts_sum;   /* the application's part of each measured period (see above), summed */
     uint32_t app_counts_max;
     uint32_t app_counts;       /* the current period's so far */
+    uint32_t clock_glitches;   /* steps timed at a whole SysTick period or more, or below zero (see above) */
 } pil_run_t;
 
 static pil_run_t run;
@@ -135,6 +141,7 @@ static void report(const char *reason)
     put_kv("step_max_us", t.max_us);
     put_kv("periods_measured", run.periods_measured);
     put_kv("periods_excluded", run.periods_excluded);
+    put_kv("clock_glitches", run.clock_glitches);
     put_kv("app_counts_sum_lo", (uint32_t)run.app_counts_sum);
     put_kv("app_counts_sum_hi", (uint32_t)(run.app_counts_sum >> 32));
     put_kv("app_counts_max", run.app_counts_max);
@@ -232,7 +239,9 @@ static void step(uint64_t *vclock_us)
     bool met = gear_tick_end();
     gear_tick_stats_t st;
     gear_tick_stats(&st);
-    gear_app_note_timing(&app, st.last_us, !met);
+    const bool glitch = st.last_us >= GEAR_PERIOD_US;
+    run.clock_glitches += glitch ? 1u : 0u;
+    gear_app_note_timing(&app, glitch ? 0u : st.last_us, !met && !glitch);
     run.ticks++;
     run.stale_ticks += fresh ? 0u : 1u;
 }
@@ -304,7 +313,9 @@ int main(void)
                 const uint32_t step_counts = end - step_start;
                 const uint32_t period_counts = end - period_start - idle_counts;
                 gear_tick_stats(&ts);
-                if (ts.periods != period_systick) {
+                const uint32_t one_period = GEAR_BOARD_CORE_HZ / (1000000u / GEAR_PERIOD_US);
+                if ((ts.periods != period_systick) || (period_counts >= one_period) ||
+                    (run.app_counts >= one_period) || (step_counts >= one_period)) {
                     run.periods_excluded++;
                 } else {
                     run.app_counts_sum += run.app_counts;
