@@ -97,7 +97,7 @@ typedef struct {
     int code;          /* the code init returns for it: -GEAR_EINVAL, -GEAR_ERANGE, ... */
 } gear_cfg_issue_t;
 
-/* One CAN count of x, y, w and u is 1e-5 physical units (INTERFACES.md). */
+/* One CAN count of x, y, w and u is 1e-5 physical units (the signals' scale in can_dbc/gear.dbc). */
 #define GEAR_RAW_PER_UNIT 100000
 
 #if GEAR_FIXED_POINT
