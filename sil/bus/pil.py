@@ -163,6 +163,12 @@ def parse_report(text: str) -> dict[str, Any]:
     out["insn_app_max"] = out.get("app_counts_max", 0) * per
     out["insn_resolution"] = per
     out["fault"] = "PIL FAULT" in text
+    # the supervisors' rejections by cause, named as in gear_fw's stats (the campaign reads them)
+    for side in ("state", "command"):
+        pre = f"{side}_rej_"
+        causes = {k[len(pre) :]: v for k, v in out.items() if k.startswith(pre)}
+        if causes:
+            out[f"{side}_rejects"] = causes
     return out
 
 

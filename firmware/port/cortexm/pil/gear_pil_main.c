@@ -85,6 +85,8 @@ typedef struct {
     uint32_t command_rx;
     uint32_t rejected_rx; /* frames gear_app_on_frame rejected */
     uint32_t tx_errors;
+    uint32_t torque_tx; /* frames handed to the SLCAN driver */
+    uint32_t status_tx;
     uint64_t period_counts_sum; /* SysTick counts of work per application period, summed */
     uint32_t period_counts_max;
     uint32_t step_counts_max; /* the step alone: tick accepted to its frames written */
@@ -98,12 +100,28 @@ typedef struct {
 
 static pil_run_t run;
 
-static void put_kv(const char *key, uint32_t v)
+/* " <prefix><key>=<v>" */
+static void put_kv2(const char *prefix, const char *key, uint32_t v)
 {
     gear_semihost_puts(" ");
+    gear_semihost_puts(prefix);
     gear_semihost_puts(key);
     gear_semihost_puts("=");
     gear_semihost_put_u32(v);
+}
+
+static void put_kv(const char *key, uint32_t v) { put_kv2("", key, v); }
+
+/* A supervisor's rejections by cause, as gear_fw's stats name them: " <prefix><cause>=<count>". */
+static void put_causes(const char *prefix, const gear_sup_t *sup)
+{
+    static const char *const names[GEAR_REJ_COUNT] = {
+        [GEAR_REJ_LENGTH] = "length", [GEAR_REJ_CRC] = "crc",     [GEAR_REJ_REPEAT] = "repeat",
+        [GEAR_REJ_JUMP] = "jump",     [GEAR_REJ_RANGE] = "range", [GEAR_REJ_TIMEOUT] = "timeout",
+    };
+    for (uint32_t c = (uint32_t)GEAR_REJ_LENGTH; c < (uint32_t)GEAR_REJ_COUNT; c++) {
+        put_kv2(prefix, names[c], sup->count[c]);
+    }
 }
 
 /* One line of figures on the semihosting console (the host parses it). */
@@ -124,6 +142,8 @@ static void report(const char *reason)
     put_kv("command_rx", run.command_rx);
     put_kv("rejected_rx", run.rejected_rx);
     put_kv("tx_errors", run.tx_errors);
+    put_kv("torque_tx", run.torque_tx);
+    put_kv("status_tx", run.status_tx);
     put_kv("lines", s.lines);
     put_kv("frames", s.frames);
     put_kv("filtered", s.filtered);
@@ -157,6 +177,8 @@ static void report(const char *reason)
     put_kv("controller_faults", app.controller_faults);
     put_kv("unknown_id_frames", app.unknown_id_frames);
     put_kv("app_deadline_misses", app.deadline_misses);
+    put_causes("state_rej_", &app.state_sup);
+    put_causes("command_rej_", &app.cmd_sup);
     put_kv("stack_used", gear_stack_used_bytes());
     put_kv("stack_size", gear_stack_size_bytes());
     gear_semihost_puts("\n");
@@ -232,8 +254,10 @@ static void step(uint64_t *vclock_us)
     run.app_counts += gear_tick_now_cycles() - t0;
     if (n >= 1) {
         send(&out.torque);
+        run.torque_tx++;
         if (out.status_valid) {
             send(&out.status);
+            run.status_tx++;
         }
     }
     bool met = gear_tick_end();
