@@ -111,6 +111,12 @@ class Scenario:
     fw_args: tuple[str, ...] = ()
 
     @property
+    def sil_only(self) -> bool:
+        """The scenario needs the gear_fw process or a SocketCAN interface (options of gear_fw, the
+        bus set down): it has no PIL form (sil/bus/pil.py)."""
+        return bool(self.fw_args) or any(f.kind == "bus_down" for f in self.faults)
+
+    @property
     def start(self) -> int:
         return min((f.start for f in self.faults), default=AT)
 
@@ -444,14 +450,22 @@ CONTROLS: tuple[Control, ...] = (
 )
 
 
-def by_name(names: list[str] | None) -> tuple[Scenario, ...]:
-    """The scenarios named (all when None); an unknown name is a ValueError listing the known."""
+def by_name(names: list[str] | None, target: str = "sil") -> tuple[Scenario, ...]:
+    """The scenarios named (all that apply to the target when None); an unknown name, or one with no
+    form on a PIL target, is a ValueError listing the known."""
+    pil = target != "sil"
     if not names:
-        return SCENARIOS
+        return tuple(s for s in SCENARIOS if not (pil and s.sil_only))
     known = {s.name: s for s in SCENARIOS}
     missing = [n for n in names if n not in known]
     if missing:
         raise ValueError(f"no scenario {', '.join(map(repr, missing))}; known: {', '.join(known)}")
+    sil_only = [n for n in names if pil and known[n].sil_only]
+    if sil_only:
+        raise ValueError(
+            f"scenario {', '.join(map(repr, sil_only))} needs gear_fw or a SocketCAN interface: "
+            f"it has no form on {target} (run it with --target sil)"
+        )
     return tuple(known[n] for n in names)
 
 
@@ -549,15 +563,19 @@ def run_scenario(
     controller: str = "gpc",
     overrides: Mapping[str, Any] | None = None,
     duration: float = DURATION,
+    target: str = "sil",
+    numeric: str = "float",
 ) -> None:
-    """One scenario on the bus (vcan must exist here): the run directory with the runner's files,
-    candump.log and scenario.json (the run's end: error and the exit status gear-sil run gives)."""
+    """One scenario on the bus (for the SIL, vcan must exist here) or on a PIL target's line: the run
+    directory with the runner's files, candump.log (SIL) or QEMU's uart.log and wire.log (PIL), and
+    scenario.json (the run's end: error and the exit status gear-sil run gives)."""
     from sil.bus.firmware import Firmware, firmware_path
     from sil.bus.runner import RunConfig, Runner
 
     out.mkdir(parents=True, exist_ok=True)
     cfg = RunConfig(
         controller=controller,
+        numeric=numeric,
         duration=duration,
         engage=ENGAGE,
         faults=sc.faults,
@@ -569,31 +587,51 @@ def run_scenario(
     )
     stats = out / "firmware_stats.json"
     stats.unlink(missing_ok=True)
-    argv = [
-        "--iface",
-        iface,
-        "--mode",
-        "lockstep",
-        "--stats",
-        str(stats),
-        "--quiet",
-        "--idle-timeout-s",
-        "30",
-    ]
-    argv += [*cfg.firmware_tuning_args(), *sc.fw_args]
-    fw = Firmware(firmware_path(build, "float"), argv, stats_path=stats, log_path=out / "firmware.log")
     (out / "firmware.log").unlink(missing_ok=True)
-    dump = Candump(iface, out / "candump.log")
     error: str | None = None
-    try:
-        Runner(cfg, out, fw, uml=os.environ.get("GEAR_SIL_BUS_CHILD") == "1").run()
-    except RunError as exc:
-        error = str(exc)
-    finally:
-        log = out / "frames.log"
-        cd = dump.stop(_lines(log) if log.exists() else None)
+    cd: dict[str, Any] | None = None
+    if target != "sil":
+        from sil.bus.pil import pil_runner
+
+        if sc.sil_only:
+            raise RunError(f"scenario {sc.name!r} has no form on {target} (it needs gear_fw or SocketCAN)")
+        runner = pil_runner(cfg, out, build, target)  # a PilError here: the rig cannot run
+        try:
+            runner.run()
+        except RunError as exc:
+            error = str(exc)
+    else:
+        argv = [
+            "--iface",
+            iface,
+            "--mode",
+            "lockstep",
+            "--stats",
+            str(stats),
+            "--quiet",
+            "--idle-timeout-s",
+            "30",
+        ]
+        argv += [*cfg.firmware_tuning_args(), *sc.fw_args]
+        fw = Firmware(firmware_path(build, numeric), argv, stats_path=stats, log_path=out / "firmware.log")
+        dump = Candump(iface, out / "candump.log")
+        try:
+            Runner(cfg, out, fw, uml=os.environ.get("GEAR_SIL_BUS_CHILD") == "1").run()
+        except RunError as exc:
+            error = str(exc)
+        finally:
+            log = out / "frames.log"
+            cd = dump.stop(_lines(log) if log.exists() else None)
     (out / "scenario.json").write_text(
-        json.dumps({"name": sc.name, "error": error, "exit_status": 0 if error is None else 1, "candump": cd})
+        json.dumps(
+            {
+                "name": sc.name,
+                "target": target,
+                "error": error,
+                "exit_status": 0 if error is None else 1,
+                "candump": cd,
+            }
+        )
     )
 
 
@@ -656,17 +694,20 @@ def _max_abs_x(trace: Any, t0: float, t1: float) -> float:
     return float(np.abs(w.x).max()) if len(w) else math.nan
 
 
+def _frames(reader: Any) -> Counter[tuple[int, bytes]]:
+    return Counter((m.arbitration_id, bytes(m.data)) for m in reader if not m.is_error_frame)
+
+
 def _frames_check(d: Path, sc_json: dict[str, Any]) -> tuple[bool, str]:
     import can
 
-    def frames(reader: Any) -> Counter[tuple[int, bytes]]:
-        return Counter((m.arbitration_id, bytes(m.data)) for m in reader if not m.is_error_frame)
-
-    logged = frames(can.LogReader(str(d / "frames.log")))
+    if sc_json.get("target", "sil") != "sil":
+        return _pil_frames_check(d)
+    logged = _frames(can.LogReader(str(d / "frames.log")))
     iface = json.loads((d / "run.json").read_text())["config"]["iface"]
     lines = (d / "candump.log").read_text().splitlines(keepends=True)
     ours = "".join(x for x in lines if x.startswith("(") and x.split()[1] == iface)
-    dumped = frames(can.io.CanutilsLogReader(io.StringIO(ours)))
+    dumped = _frames(can.io.CanutilsLogReader(io.StringIO(ours)))
     n_blf = sum(1 for _ in can.BLFReader(str(d / "frames.blf")))
     n_log, n_dump = sum(logged.values()), sum(dumped.values())
     missing, extra = sum((dumped - logged).values()), sum((logged - dumped).values())
@@ -675,6 +716,45 @@ def _frames_check(d: Path, sc_json: dict[str, Any]) -> tuple[bool, str]:
     return (
         ok,
         f"{n_log} logged, {n_dump} by candump, {missing} missing, {extra} extra, BLF {n_blf}, drops {drops}",
+    )
+
+
+def _pil_frames_check(d: Path) -> tuple[bool, str]:
+    """PIL (no SocketCAN, no candump): frames.log holds exactly the frames of the line's transcript
+    (wire.log, both directions); the image's side of it is exactly what QEMU itself recorded of the
+    UART's output (uart.log, and uart.N.log of each image before a restart); the image counted as
+    many frame lines as the host wrote to it since its last start; frames.blf as many as frames.log."""
+    import can
+
+    from sil.bus.pil import frame_line, frame_lines
+
+    logged = _frames(can.LogReader(str(d / "frames.log")))
+    sent: Counter[tuple[int, bytes]] = Counter()
+    got: Counter[tuple[int, bytes]] = Counter()
+    for line in (d / "wire.log").read_bytes().splitlines():
+        f = frame_line(line[2:])
+        if f is not None:
+            (sent if line.startswith(b"> ") else got)[f] += 1
+    killed = any(e.get("kind") == "kill_firmware" for e in json.loads((d / "run.json").read_text())["events"])
+    qemu = Counter(f for log in d.glob("uart*.log") for f in frame_lines(log.read_bytes(), killed=killed))
+    n_blf = sum(1 for _ in can.BLFReader(str(d / "frames.blf")))
+    wire = sent + got
+    n_log = sum(logged.values())
+    missing, extra = sum((wire - logged).values()), sum((logged - wire).values())
+    q_missing, q_extra = sum((qemu - got).values()), sum((got - qemu).values())
+    fw = json.loads((d / "firmware_stats.json").read_text()) if (d / "firmware_stats.json").exists() else {}
+    last = ((fw.get("link") or {}).get("tx_frames") or [None])[-1]
+    if "frames" in fw and last is not None:  # the image's frame lines: to its queue or its filter's
+        image = int(fw["frames"])
+        count_ok, count = image == last, f"the image counted {image} of the {last} written since its start"
+    else:
+        count_ok, count = True, "no report from the last image (killed)"
+    ok = missing == 0 and extra == 0 and q_missing == 0 and q_extra == 0 and count_ok and n_blf == n_log
+    return (
+        ok,
+        f"{n_log} logged, {sum(wire.values())} on the line, {missing} missing, {extra} extra; the image's "
+        f"{sum(got.values())} against QEMU's record {sum(qemu.values())} ({q_missing} missing, "
+        f"{q_extra} extra); {count}; BLF {n_blf}",
     )
 
 
@@ -816,11 +896,11 @@ def _fmt_counts(c: Mapping[str, Mapping[str, int]]) -> str:
     return "; ".join(f"{s}: " + ", ".join(f"{k} {v}" for k, v in cs.items()) for s, cs in c.items()) or "none"
 
 
-def write_report(path: Path, results: list[dict[str, Any]]) -> None:
+def write_report(path: Path, results: list[dict[str, Any]], target: str = "sil, float") -> None:
     """The campaign's table (Markdown): scenario, injected, detected, reaction, recovery, control
-    after, verdict; then every failed check."""
+    after, verdict; then every failed check. ``target``: the firmware the runs were against."""
     lines = [
-        "# Fault campaign (lock-step)",
+        f"# Fault campaign (lock-step, {target})",
         "",
         f"{sum(r['verdict'] for r in results)} of {len(results)} scenarios pass. GPC engaged at tau "
         f"{ENGAGE:g}, faults from sample {AT} (tau {AT * SAMPLE_TIME:g}), {DURATION:g} tau per run. "

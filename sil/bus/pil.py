@@ -21,7 +21,15 @@ Public API::
 
     TARGETS                        ("sil", "pil-m4", "pil-m0")
     pil_image(target, numeric, build) -> Path     builds the image (CMake) when needed
+    pil_runner(cfg, out, build, target) -> Runner the plant runner against the image (the campaign)
     run_pil(cfg, out, build, target) -> int       one lock-step run, as run_bus for the SIL
+
+Faults (sil/bus/faults.py) act on the PIL line as on the bus: the injector's second node is
+:class:`SlcanNode` on the same line; a killed image is QEMU killed, a restarted one a new QEMU on the
+same port; a hung one QEMU stopped (SIGSTOP). ``bus_down`` needs a SocketCAN interface and is refused.
+The frame record beside frames.log: QEMU's own log of the UART output (uart.log, the image's lines;
+uart.N.log of the images before a restart),
+the link's transcript of both directions (wire.log), and the image's count of the lines it got.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ import dataclasses
 import json
 import re
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -175,6 +184,30 @@ def parse_report(text: str) -> dict[str, Any]:
 # ---------------------------------------------------------------- the link
 
 
+def frame_line(line: bytes) -> tuple[int, bytes] | None:
+    """An SLCAN standard data frame line (``tIIIL`` and L bytes in hex, without its CR) as (ID,
+    payload); None for any other line."""
+    if line[:1] != b"t" or len(line) < 5:
+        return None
+    try:
+        cid, dlc = int(line[1:4], 16), int(line[4:5])
+        data = bytes.fromhex(line[5:].decode())
+    except ValueError:
+        return None
+    return (cid, data) if dlc <= 8 and len(data) == dlc else None
+
+
+def frame_lines(raw: bytes, *, killed: bool = False) -> list[tuple[int, bytes]]:
+    """The frames in a byte stream of SLCAN lines (CR-terminated, so not what follows the last CR;
+    BEL answers stripped). ``killed``: QEMU's record of an image that was killed, in which a whole
+    frame line may lack its CR (QEMU records a byte after writing it to the socket: SIGKILL can come
+    in between)."""
+    lines = raw.split(b"\r")
+    if not killed or frame_line(lines[-1]) is None:
+        lines.pop()
+    return [f for line in lines if (f := frame_line(line.lstrip(b"\a"))) is not None]
+
+
 class SlcanLink:
     """SLCAN on QEMU's UART socket, with the raw socket's contract for the runner
     (:class:`sil.bus.socket.FrameBus`). ``ids``: the IDs received (others are dropped, as by the
@@ -188,22 +221,44 @@ class SlcanLink:
     BEL answers unseen, writes a syscall per frame and reads one per byte, and its shutdown closes
     the socket right after "C", before the image's report is out."""
 
-    def __init__(self, port: int, ids: list[int], label: str) -> None:
+    def __init__(self, port: int, ids: list[int], label: str, wire_path: Path | None = None) -> None:
         self.port = port
         self.ids = frozenset(ids)
         self.iface = label
         self.sock: socket.socket | None = None
+        #: recv()'s timeout (settimeout: the runner's start-up and drain) and recvmsg()'s (the loop's
+        #: answer timeout, set_recv_timeout), apart as on the raw socket
         self._timeout_s = 1.0
-        self._echo: collections.deque[tuple[int, bytes, float]] = collections.deque()
+        self._recv_timeout_s = 1.0
+        #: frames of the listened IDs that come back before the image's: ours (own) and the second node's
+        self._echo: collections.deque[tuple[int, bytes, float, bool]] = collections.deque()
         self._lines: collections.deque[bytes] = collections.deque()
         self._rx = b""
         self._tx: list[bytes] = []
         self._eof = False
         self._lowat = 1
-        self.counts = {"rx_lines": 0, "acks": 0, "bells": 0, "other_lines": 0}
+        self.counts = {"rx_lines": 0, "acks": 0, "bells": 0, "other_lines": 0, "tx_dropped": 0}
+        #: frame lines written per connection (the image's own count of the last one must agree)
+        self.tx_frames: list[int] = []
+        #: the wire transcript ("> " our frame lines, "< " the image's, "# connect"): the campaign's
+        #: frame record beside QEMU's own log of the UART output
+        self.wire = wire_path.open("wb") if wire_path is not None else None
+
+    def node(self) -> SlcanNode:
+        """A second node on the same line (the fault injector's forgeries)."""
+        return SlcanNode(self)
 
     def connect(self, timeout_s: float, alive: Firmware) -> None:
-        """Connects to QEMU's chardev server (retried until it listens), then opens the channel."""
+        """Connects to QEMU's chardev server (retried until it listens), then opens the channel. A
+        reconnection (a restarted image) starts from a clean line."""
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
+        # the previous image's whole lines stay to be read (frames it sent before it ended); a
+        # line it did not finish is gone, as a frame cut off on a bus
+        self._echo.clear()
+        self._rx, self._eof, self._lowat = b"", False, 1
+        self._tx.clear()
         deadline = time.monotonic() + timeout_s
         last = ""
         while time.monotonic() < deadline:
@@ -218,6 +273,9 @@ class SlcanLink:
             # one's delayed ACK (40 ms on loopback).
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self.sock = sock
+            self.tx_frames.append(0)
+            if self.wire is not None:
+                self.wire.write(b"# connect %d\n" % len(self.tx_frames))
             self._write(b"O\r")
             return
         raise PilError(
@@ -228,15 +286,29 @@ class SlcanLink:
     def _write(self, data: bytes) -> None:
         if self.sock is None:
             raise PilError("the SLCAN link is not connected (QEMU not started)")
+        if self._eof:  # the image ended (killed, a fault): a line nobody reads, like a bus without it
+            self.counts["tx_dropped"] += data.count(b"\r")
+            return
         try:
             self.sock.sendall(data)
+        except (BrokenPipeError, ConnectionResetError):
+            self._eof = True
+            self.counts["tx_dropped"] += data.count(b"\r")
         except OSError as exc:
             raise RunError(f"sending on {self.iface} failed: {exc.strerror or exc} (QEMU ended?)") from None
 
-    def send(self, can_id: int, data: bytes) -> None:
-        self._tx.append(b"t%03X%d%s\r" % (can_id, len(data), data.hex().upper().encode()))
+    def send(self, can_id: int, data: bytes, own: bool = True) -> None:
+        """One frame line (sent with the sample's others, at the next read); a frame of a listened ID
+        comes back to the runner first: ours flagged MSG_CONFIRM, the second node's (``own`` False)
+        as a received frame."""
+        line = b"t%03X%d%s\r" % (can_id, len(data), data.hex().upper().encode())
+        self._tx.append(line)
+        if self.tx_frames:
+            self.tx_frames[-1] += 1
+        if self.wire is not None:
+            self.wire.write(b"> " + line[:-1] + b"\n")
         if can_id in self.ids:
-            self._echo.append((can_id, bytes(data), time.time()))
+            self._echo.append((can_id, bytes(data), time.time(), own))
 
     def _flush(self) -> None:
         if self._tx:
@@ -283,12 +355,11 @@ class SlcanLink:
             self._lines.extend(parts)
         return self._lines.popleft()
 
-    def _next(self) -> tuple[int, bytes, float, bool] | None:
+    def _next(self, timeout_s: float) -> tuple[int, bytes, float, bool] | None:
         self._flush()
         if self._echo:
-            cid, data, ts = self._echo.popleft()
-            return cid, data, ts, True
-        deadline = time.monotonic() + self._timeout_s
+            return self._echo.popleft()
+        deadline = time.monotonic() + timeout_s
         while (line := self._line(deadline)) is not None:
             ts = time.time()
             self.counts["rx_lines"] += 1
@@ -298,30 +369,48 @@ class SlcanLink:
             if line == b"z" or line == b"":
                 self.counts["acks"] += 1
                 continue
-            if line[:1] != b"t" or len(line) < 5:
+            frame = frame_line(line)
+            if frame is None:
                 self.counts["other_lines"] += 1
                 continue
-            try:
-                cid, dlc = int(line[1:4], 16), int(line[4:5])
-                data = bytes.fromhex(line[5 : 5 + 2 * dlc].decode())
-            except ValueError:
-                self.counts["other_lines"] += 1
-                continue
-            if cid in self.ids and len(data) == dlc:
-                return cid, data, ts, False
+            if self.wire is not None:
+                self.wire.write(b"< " + line + b"\n")
+            if frame[0] in self.ids:
+                return frame[0], frame[1], ts, False
         return None
 
     def recv(self) -> tuple[int, bytes, float, bool] | None:
-        return self._next()
+        return self._next(self._timeout_s)
 
     def recvmsg(self, bufsize: int, ancbufsize: int) -> tuple[bytes, list[tuple[int, int, bytes]], int, Any]:
-        got = self._next()
+        got = self._next(self._recv_timeout_s)
         if got is None:
             raise TimeoutError
         cid, data, ts, own = got
         sec = int(ts)
         anc = [(socket.SOL_SOCKET, 35, TIMESPEC.pack(sec, int((ts - sec) * 1e9)))]  # SO_TIMESTAMPNS
         return FRAME.pack(cid, len(data), data), anc, MSG_CONFIRM if own else 0, None
+
+    def collect(self) -> None:
+        """Reads what the image wrote before it ended (QEMU killed), up to the end of the stream: those
+        frames were on the line. Before the host writes to the closed socket again, whose answer (a
+        TCP reset) would drop them unread."""
+        if self.sock is None or self._eof:
+            return
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVLOWAT, 1)
+        self._lowat = 1
+        self.sock.settimeout(2.0)
+        while True:
+            try:
+                chunk = self.sock.recv(65536)
+            except OSError:
+                chunk = b""
+            if not chunk:
+                break
+            parts = (self._rx + chunk).split(b"\r")
+            self._rx = parts.pop()
+            self._lines.extend(parts)
+        self._eof = True
 
     def write_raw(self, data: bytes) -> None:
         """Bytes as they are (a test's malformed line)."""
@@ -332,7 +421,7 @@ class SlcanLink:
         self._timeout_s = timeout_s
 
     def set_recv_timeout(self, timeout_s: float) -> None:
-        self._timeout_s = timeout_s
+        self._recv_timeout_s = timeout_s
 
     def check_up(self) -> None:
         if self._eof:
@@ -353,6 +442,25 @@ class SlcanLink:
         if self.sock is not None:
             self.sock.close()
             self.sock = None
+        if self.wire is not None:
+            self.wire.close()
+            self.wire = None
+
+
+class SlcanNode:
+    """The injector's second node on the PIL line (:meth:`SlcanLink.node`): what it sends goes to the
+    image, and at the IDs the runner listens to, to the runner as a received frame (as a second
+    SocketCAN node's frames reach the runner's socket)."""
+
+    def __init__(self, link: SlcanLink) -> None:
+        self.link = link
+        self.iface = link.iface
+
+    def send(self, can_id: int, data: bytes) -> None:
+        self.link.send(can_id, data, own=False)
+
+    def close(self) -> None:
+        pass
 
 
 # ---------------------------------------------------------------- QEMU as the firmware
@@ -367,11 +475,25 @@ class QemuFirmware(Firmware):
     #: After "C": how long the image may take to report and exit before QEMU is killed.
     stop_timeout_s: float = 10.0
     report: dict[str, Any] = field(default_factory=dict)
+    #: QEMU's record of the UART's output (qemu_argv); a restarted image's goes to a new file, the
+    #: previous one kept as uart.N.log (a line the killed image did not finish stays in its own file)
+    uart_log: Path | None = None
+    starts: int = 0
 
     def start(self) -> None:
+        if self.uart_log is not None and self.starts and self.uart_log.exists():
+            self.uart_log.rename(self.uart_log.with_suffix(f".{self.starts}.log"))
+        self.starts += 1
         super().start()
         assert self.link is not None
         self.link.connect(self.connect_timeout_s, self)
+
+    def kill(self) -> int:
+        """SIGKILL (a fault); the frames the image wrote before are read off the line."""
+        status = super().kill()
+        if self.link is not None:
+            self.link.collect()
+        return status
 
     def check_alive(self) -> None:
         if self.proc is not None and self.proc.poll() is not None:
@@ -381,7 +503,10 @@ class QemuFirmware(Firmware):
             )
 
     def stop(self) -> dict[str, Any]:
-        """Closes the channel (the image writes its figures and exits), waits, reads the figures."""
+        """Closes the channel (the image writes its figures and exits), waits, reads the figures. A
+        stopped QEMU (a hung-firmware fault) is continued first, so that it reports too."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGCONT)
         if self.link is not None:
             self.link.close_channel()
         if self.proc is not None:
@@ -390,12 +515,12 @@ class QemuFirmware(Firmware):
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        if self.link is not None:
-            self.link.close()
         text = self.log_path.read_text(errors="replace") if self.log_path and self.log_path.exists() else ""
         rep = parse_report(text)
         if self.proc is not None:
             rep["qemu_status"] = self.proc.returncode
+        if self.link is not None:
+            rep["link"] = {**self.link.counts, "tx_frames": list(self.link.tx_frames)}
         if not rep.get("reason"):
             rep["error"] = "the PIL image wrote no report (see firmware.log)"
         self.report = rep
@@ -404,7 +529,9 @@ class QemuFirmware(Firmware):
         return rep
 
 
-def qemu_argv(machine: str, elf: Path, port: int) -> list[str]:
+def qemu_argv(machine: str, elf: Path, port: int, uart_log: Path) -> list[str]:
+    """QEMU's command line: the board, -icount shift=0, semihosting, UART0 on a TCP chardev whose
+    output (what the image sends) QEMU also records in ``uart_log``."""
     return [
         "-M",
         machine,
@@ -415,8 +542,10 @@ def qemu_argv(machine: str, elf: Path, port: int) -> list[str]:
         "shift=0",
         "-semihosting-config",
         "enable=on,target=native",
+        "-chardev",
+        f"socket,id=uart0,host=127.0.0.1,port={port},server=on,wait=on,nodelay=on,logfile={uart_log}",
         "-serial",
-        f"tcp:127.0.0.1:{port},server=on,wait=on,nodelay=on",
+        "chardev:uart0",
         "-kernel",
         str(elf),
     ]
@@ -428,44 +557,56 @@ def make_pil(target: str, numeric: str, build: Path, out: Path) -> tuple[QemuFir
     qemu = require_qemu(machine)
     elf = pil_image(target, numeric, build)
     port = free_port()
-    link = SlcanLink(port, [], f"slcan:127.0.0.1:{port} (QEMU {machine} UART0)")
+    for old in (*out.glob("uart*.log"), out / "wire.log"):
+        old.unlink(missing_ok=True)
+    link = SlcanLink(port, [], f"slcan:127.0.0.1:{port} (QEMU {machine} UART0)", out / "wire.log")
     fw = QemuFirmware(
         Path(qemu),
-        qemu_argv(machine, elf, port),
+        qemu_argv(machine, elf, port, out / "uart.log"),
         stats_path=out / "firmware_stats.json",
         log_path=out / "firmware.log",
         link=link,
+        uart_log=out / "uart.log",
     )
     return fw, link
 
 
-def run_pil(cfg: Any, out: Path, build: Path, target: str) -> int:
-    """One lock-step run against the PIL image (cfg: a RunConfig). Returns an exit status; on a
-    failure the message names what is missing and the logs so far stay in ``out``."""
+#: Faults that need a SocketCAN interface (the PIL line has none to set down).
+SIL_ONLY_FAULTS = ("bus_down",)
+
+
+def pil_runner(cfg: Any, out: Path, build: Path, target: str) -> Any:
+    """The plant runner (sil/bus/runner.py, as for the SIL) against the target's PIL image (cfg: a
+    RunConfig, lock-step); PilError when the run cannot be made."""
     from sil.bus.runner import Runner
 
+    if cfg.mode != "lockstep":
+        raise PilError("the PIL targets run in lock-step only (--mode lockstep)")
+    bad = sorted({f.kind for f in cfg.faults if f.kind in SIL_ONLY_FAULTS})
+    if bad:
+        raise PilError(f"fault {', '.join(bad)} needs a SocketCAN interface: run it with --target sil")
+    if cfg.firmware_tuning_args():
+        raise PilError(
+            "the PIL image runs the default tuning (gear_app_default_cfg, compiled in): "
+            "drop the --gpc-*/--smc-* options or run --target sil"
+        )
+    # the bus's name in the logs and the report: the target (frames.log is candump's format)
+    cfg = dataclasses.replace(cfg, iface=target)
+    fw, link = make_pil(target, cfg.numeric, build, out)
+
+    def factory(ids: list[int]) -> SlcanLink:
+        link.ids = frozenset(ids)
+        return link
+
+    return Runner(cfg, out, fw, bus_factory=factory, node_factory=link.node)
+
+
+def run_pil(cfg: Any, out: Path, build: Path, target: str) -> int:
+    """One lock-step run against the PIL image (cfg: a RunConfig), faults included. Returns an exit
+    status; on a failure the message names what is missing and the logs so far stay in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     try:
-        if cfg.mode != "lockstep":
-            raise PilError("the PIL targets run in lock-step only (--mode lockstep)")
-        if cfg.faults:
-            raise PilError(
-                "fault injection is not wired to the PIL targets yet (gear-sil faults runs the SIL)"
-            )
-        if cfg.firmware_tuning_args():
-            raise PilError(
-                "the PIL image runs the default tuning (gear_app_default_cfg, compiled in): "
-                "drop the --gpc-*/--smc-* options or run --target sil"
-            )
-        # the bus's name in the logs and the report: the target (frames.log is candump's format)
-        cfg = dataclasses.replace(cfg, iface=target)
-        fw, link = make_pil(target, cfg.numeric, build, out)
-
-        def factory(ids: list[int]) -> SlcanLink:
-            link.ids = frozenset(ids)
-            return link
-
-        Runner(cfg, out, fw, bus_factory=factory).run()
+        pil_runner(cfg, out, build, target).run()
     except RunError as exc:
         print(f"gear-sil: PIL run failed: {exc} (logs so far in {out})", file=sys.stderr)
         return 1

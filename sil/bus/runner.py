@@ -55,7 +55,7 @@ from sil.bus import RunError
 from sil.bus.faults import Fault, Injector
 from sil.bus.firmware import Firmware
 from sil.bus.framelog import FrameLog
-from sil.bus.socket import ANC_SIZE, FRAME, MSG_CONFIRM, TIMESPEC, FrameBus, RawBus, sleep_until_ns
+from sil.bus.socket import ANC_SIZE, FRAME, MSG_CONFIRM, TIMESPEC, FrameBus, Node, RawBus, sleep_until_ns
 from sil.bus.supervisor import DriverConfig, TorqueSupervisor
 from sil.contract.dbc import decode_signals, to_counts
 from sil.contract.e2e import Cause, Channel, Supervision
@@ -145,11 +145,14 @@ class Runner:
         *,
         uml: bool = False,
         bus_factory: Callable[[list[int]], FrameBus] | None = None,
+        node_factory: Callable[[], Node] | None = None,
     ) -> None:
         self.cfg = cfg
         #: Lock-step on another link than SocketCAN (a PIL target's SLCAN link, sil/bus/pil.py): makes
-        #: the bus from the IDs to receive (our own frames of those IDs echoed).
+        #: the bus from the IDs to receive (our own frames of those IDs echoed); ``node_factory``:
+        #: the fault injector's second node on that link.
         self.bus_factory = bus_factory
+        self.node_factory = node_factory
         self.uml = uml
         self.out = out
         self.firmware = firmware
@@ -236,7 +239,7 @@ class Runner:
         self._enabled, self._scheduled = want, scheduled
         return want
 
-    def _send(self, bus: FrameBus, can_id: int, data: bytes, log: bool = True) -> bool:
+    def _send(self, bus: Node, can_id: int, data: bytes, log: bool = True) -> bool:
         """Send and log one frame (``log``: False for a frame our receive socket logs, as it gets the
         second node's frames at the IDs it listens to); False when the send failed while the bus is
         down (a fault)."""
@@ -268,7 +271,8 @@ class Runner:
     def _torque_rx(self, data: bytes, t_arrival: float, forged: Forged) -> None:
         """A torque frame through the actuator driver's supervision; applied if the driver says so."""
         self.counts["torque_frames"] += 1
-        at_reset = self.driver.channel.monitor.last is None  # a LOST channel: any counter passes
+        # for the forgery counts only (an injector's sample): a LOST channel, where any counter passes
+        at_reset = bool(forged) and self.driver.channel.monitor.last is None
         cause, _, out = self.driver.frame(data)
         if cause is Cause.NONE and data in forged:
             self.counts["forged_accepted"] += 1
@@ -285,7 +289,7 @@ class Runner:
         trace = TraceWriter(self.out / "trace.csv")
         log: FrameLog | None = None
         bus: FrameBus | None = None
-        node: RawBus | None = None
+        node: Node | None = None
         error: str | None = None
         t_start = time.monotonic()
         loop_s = 0.0
@@ -303,7 +307,8 @@ class Runner:
                 # the firmware's frames only, a small queue: a flood is dropped by the kernel
                 bus = RawBus(cfg.iface, [c.torque.frame_id, c.status_id], own=False, rcvbuf=4096)
             if self.injector is not None:
-                node = RawBus(cfg.iface, [], own=False)  # the second node the forgeries come from
+                # the second node the forgeries come from
+                node = self.node_factory() if self.node_factory else RawBus(cfg.iface, [], own=False)
             # Real time: write the log a few frames at a time (a 4096-frame batch costs about
             # 0.1 s of CPU, several periods); lock-step: large batches, for throughput.
             log = FrameLog(
@@ -511,7 +516,7 @@ class Runner:
     def _lockstep(
         self,
         bus: FrameBus,
-        node: RawBus | None,
+        node: Node | None,
         log: FrameLog,
         trace: TraceWriter,
         lat: list[float],

@@ -25,6 +25,16 @@ ANC_SIZE = socket.CMSG_SPACE(TIMESPEC.size)
 MSG_CONFIRM = 0x800  # recvmsg flag of our own frames echoed back (CAN_RAW_RECV_OWN_MSGS)
 
 
+class Node(Protocol):
+    """What sends frames on a bus: a :class:`FrameBus`, or a send-only second node (the fault
+    injector's forgeries: a RawBus without IDs, or the PIL line's :class:`sil.bus.pil.SlcanNode`)."""
+
+    iface: str
+
+    def send(self, can_id: int, data: bytes) -> None: ...
+    def close(self) -> None: ...
+
+
 class FrameBus(Protocol):
     """What the plant runner's lock-step loop needs of a bus: :class:`RawBus` on SocketCAN, or the
     SLCAN link of a processor-in-the-loop target (sil/bus/pil.py). ``recvmsg`` has the raw socket's

@@ -1,9 +1,12 @@
-"""``gear-sil faults``: the fault campaign (sil/bus/campaign.py) over vcan, with its report.
+"""``gear-sil faults``: the fault campaign (sil/bus/campaign.py) over vcan or against a PIL target,
+with its report.
 
-Every scenario is a lock-step run with faults injected at sample numbers, a candump of the bus
-beside it; the runs happen where vcan exists (inside user-mode Linux where this kernel has no CAN,
-one boot for the whole campaign), the verdicts and the report on the host. Exit status 0 when
-every scenario passes its verdict, 1 when one fails.
+Every scenario is a lock-step run with faults injected at sample numbers. On the SIL (gear_fw) a
+candump of the bus is beside it and the runs happen where vcan exists (inside user-mode Linux where
+this kernel has no CAN, one boot for the whole campaign); on a PIL target (the application image in
+QEMU, sil/bus/pil.py) the runs are native and QEMU's record of the UART is beside each. The verdicts
+and the report are made on the host. Exit status 0 when every scenario passes its verdict, 1 when
+one fails.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from sil.bus import campaign
+from sil.bus.pil import TARGETS
 from sil.cli.options import Formatter
 from sil.cli.run import INSIDE_ENV, check_firmware, in_guest_or_native, strip_argv
 from sil.core import build_dir
@@ -43,6 +47,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
         help="also run the negative controls: scenarios with one safeguard taken away, whose check must fail",
     )
     p.add_argument("--controller", choices=("gpc", "smc"), default="gpc", help="the engaged controller")
+    p.add_argument(
+        "--target",
+        choices=TARGETS,
+        default="sil",
+        help="sil: the gear_fw process over vcan; pil-m4, pil-m0: the application image in QEMU over "
+        "SLCAN (the scenarios that need gear_fw or SocketCAN are left out, --list marks them)",
+    )
+    p.add_argument(
+        "--numeric",
+        choices=("float", "fixed"),
+        default=None,
+        help="the firmware's numeric build (default: float, fixed on pil-m0, which has no FPU)",
+    )
     p.add_argument("--iface", default="vcan0", help="CAN interface")
     p.add_argument(
         "--build", type=Path, default=None, help="CMake build with the firmware ($GEAR_BUILD or build/)"
@@ -58,28 +75,32 @@ def _selected(args: argparse.Namespace) -> tuple[campaign.Scenario, ...]:
     if names and "clean" not in names:
         names = ["clean", *names]
     try:
-        return campaign.by_name(names)
+        return campaign.by_name(names, args.target)
     except ValueError as exc:
         raise CliError(str(exc)) from None
 
 
 def cmd_faults(args: argparse.Namespace) -> int:
+    if args.numeric is None:
+        args.numeric = "fixed" if args.target == "pil-m0" else "float"
     scenarios = _selected(args)
     if args.list:
         for sc in campaign.SCENARIOS:
-            print(f"{sc.name:34s} {sc.what}")
+            print(f"{sc.name:34s} {sc.what}{' [SIL only]' if sc.sil_only else ''}")
         for c in campaign.CONTROLS:
             print(f"control: {c.name:25s} {c.scenario}: {c.what}; its {c.fails!r} check must fail")
         return 0
     build = args.build or build_dir()
     out: Path = args.out.resolve()
-    check_firmware(build, "float", {})
+    check_firmware(build, args.numeric, {})
     if args.bus_only:
         return _bus(scenarios, out, build, args)
     t0 = time.monotonic()
-    elsewhere, status = in_guest_or_native(
-        ["faults", *strip_argv(sys.argv[1:]), "--bus-only", "--out", str(out)], args.iface
-    )
+    elsewhere, status = False, None
+    if args.target == "sil":  # a PIL target's runs are native (QEMU over a TCP socket)
+        elsewhere, status = in_guest_or_native(
+            ["faults", *strip_argv(sys.argv[1:]), "--bus-only", "--out", str(out)], args.iface
+        )
     if not elsewhere:
         status = _bus(scenarios, out, build, args)
     if status != 0:
@@ -88,7 +109,7 @@ def cmd_faults(args: argparse.Namespace) -> int:
     controls = campaign.CONTROLS if args.controls else ()
     results = campaign.judge_all(scenarios, out, controls)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    campaign.write_report(out / "report.md", results)
+    campaign.write_report(out / "report.md", results, f"{args.target}, {args.numeric}")
     for r in results:
         failed = [k for k, c in r["checks"].items() if not c["ok"]]
         line = "pass" if r["verdict"] else "FAIL: " + ", ".join(failed)
@@ -117,9 +138,16 @@ def _bus(scenarios: tuple[campaign.Scenario, ...], out: Path, build: Path, args:
         t0 = time.monotonic()
         try:
             campaign.run_scenario(
-                sc, d, build, iface=args.iface, controller=args.controller, overrides=overrides
+                sc,
+                d,
+                build,
+                iface=args.iface,
+                controller=args.controller,
+                overrides=overrides,
+                target=args.target,
+                numeric=args.numeric,
             )
-        except RunError as exc:  # the rig itself failed (no candump): the campaign cannot go on
+        except RunError as exc:  # the rig itself failed (no candump, no QEMU): the campaign cannot go on
             print(f"gear-sil faults: {label}: {exc}", file=sys.stderr)
             return 1
         print(
