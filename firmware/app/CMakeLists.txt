@@ -11,7 +11,10 @@ foreach(variant float fixed)
     else()
         set(fp 0)
     endif()
-    add_library(gear_app_${variant} STATIC ${CMAKE_CURRENT_SOURCE_DIR}/gear_app.c)
+    # gear_app_opts.c: the tuning options of the ports that take them (gear_fw, the PIL image); a
+    # program that calls none of it links none of it (a static library's members).
+    add_library(gear_app_${variant} STATIC ${CMAKE_CURRENT_SOURCE_DIR}/gear_app.c
+        ${CMAKE_CURRENT_SOURCE_DIR}/gear_app_opts.c)
     target_include_directories(gear_app_${variant} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
     target_compile_definitions(gear_app_${variant} PUBLIC GEAR_FIXED_POINT=${fp})
     target_link_libraries(gear_app_${variant} PUBLIC gear_can gear_core_${variant} PRIVATE gear_warnings)
@@ -23,6 +26,9 @@ if(NOT CMAKE_CROSSCOMPILING)
         target_link_libraries(test_gear_app_${variant} PRIVATE gear_app_${variant} gear_check gear_warnings)
         add_test(NAME app_supervision_${variant} COMMAND test_gear_app_${variant})
     endforeach()
+    add_executable(test_gear_app_opts tests/test_gear_app_opts.c)
+    target_link_libraries(test_gear_app_opts PRIVATE gear_app_float gear_check gear_warnings m)
+    add_test(NAME app_tuning_options COMMAND test_gear_app_opts)
 
     if(GEAR_SANITIZERS)
         # The app step recompiled under ASan + UBSan (the core linked as built).

@@ -91,6 +91,8 @@ set(_inc ${PORT} ${PORT}/selftest ${FW}/core)
 
 file(GLOB GEAR_CAN_SOURCES CONFIGURE_DEPENDS ${FW}/can/*.c ${FW}/can/generated/*.c)
 file(GLOB GEAR_APP_SOURCES CONFIGURE_DEPENDS ${FW}/app/*.c)
+# The tuning options (gear_app_opts.c) are the PIL image's only: the STM32 images take no options.
+list(FILTER GEAR_APP_SOURCES EXCLUDE REGEX "/gear_app_opts\\.c$")
 if(NOT GEAR_CAN_SOURCES OR NOT GEAR_APP_SOURCES)
     message(FATAL_ERROR "the Cortex-M images need the firmware/can and firmware/app sources")
 endif()
@@ -114,7 +116,7 @@ elseif(_image STREQUAL "pil")
     # The application main in lock-step with the SLCAN driver behind gear_bxcan.h (pil/gear_slcan.h).
     list(APPEND _inc ${PORT}/pil)
     list(APPEND _sources ${PORT}/gear_semihost.c ${PORT}/gear_tick.c ${PORT}/pil/gear_slcan.c
-        ${PORT}/pil/gear_pil_main.c)
+        ${PORT}/pil/gear_pil_main.c ${FW}/app/gear_app_opts.c)
     set(_name gear_pil_${_board_id}_${GEAR_NUMERIC})
 else()
     # Self-test vectors from the host build (tools/gear_vectors_host.c, compiled with the host

@@ -1,6 +1,7 @@
 /* fw_opts: see fw_opts.h. */
 #define _GNU_SOURCE
 #include "fw_opts.h"
+#include "gear_app_opts.h"
 
 #include <errno.h>
 #include <getopt.h>
@@ -9,12 +10,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* The ranges the core checks at init (gear_gpc_init: lambda in [1e-12, 1e6], x_gain in [0, 10],
- * d in [0, GEAR_GPC_D_MAX]; gear_smc_init: k in [0, 10], phi in [0.01, 10]). Checked here as
- * well so that the message names the option; gear_app_init stays the final check (exit 3). */
-#define GPC_LAMBDA_MIN 1e-12
-#define GPC_LAMBDA_MAX 1e6
-
+/* The tuning options (--gpc-* / --smc-*) are firmware/app/gear_app_opts.h's table, shared with the
+ * PIL image: getopt_long knows them as OPT_TUNING + their index there. */
 typedef enum {
     OPT_IFACE = 256,
     OPT_MODE,
@@ -30,16 +27,8 @@ typedef enum {
     OPT_STALE_MS,
     OPT_IDLE_TIMEOUT_S,
     OPT_QUIET,
-    OPT_GPC_D,
-    OPT_GPC_LAMBDA,
-    OPT_GPC_X_GAIN,
-    OPT_GPC_CONSTRAINED,
-    OPT_GPC_U_MAX,
-    OPT_GPC_DU_MAX,
-    OPT_GPC_QP_ITER_MAX,
-    OPT_SMC_K,
-    OPT_SMC_PHI,
     OPT_PHASE_LEAD_US, /* removed: a clear error */
+    OPT_TUNING,        /* .. OPT_TUNING + GEAR_APP_OPT_COUNT - 1: gear_app_opt_table */
     OPT_HELP = 'h'
 } opt_id_t;
 
@@ -76,17 +65,6 @@ static const opt_spec_t SPECS[] = {
     {"idle-timeout-s", OPT_IDLE_TIMEOUT_S, KIND_REAL, "S", 0, 1e9,
      "lock-step: end (exit 5) after S seconds without a frame (0: wait forever)"},
     {"quiet", OPT_QUIET, KIND_FLAG, NULL, 0, 0, "no start and end lines on stderr"},
-    {"gpc-d", OPT_GPC_D, KIND_UINT, "N", 0, GEAR_GPC_D_MAX, "GPC model dead time d in samples (N1 = d + 1)"},
-    {"gpc-lambda", OPT_GPC_LAMBDA, KIND_REAL, "L", GPC_LAMBDA_MIN, GPC_LAMBDA_MAX, "GPC control weight lambda"},
-    {"gpc-x-gain", OPT_GPC_X_GAIN, KIND_REAL, "G", 0, 10, "GPC outer x gain"},
-    {"gpc-constrained", OPT_GPC_CONSTRAINED, KIND_UINT, "0|1", 0, 1,
-     "1: the GPC's moves from the QP with |u| <= u_max and |du| <= du_max over the horizon"},
-    {"gpc-u-max", OPT_GPC_U_MAX, KIND_REAL, "U", 1e-6, 8, "GPC torque limit u_max (a clip when unconstrained)"},
-    {"gpc-du-max", OPT_GPC_DU_MAX, KIND_REAL, "DU", 1e-6, 8, "GPC torque change limit per sample du_max"},
-    {"gpc-qp-iter-max", OPT_GPC_QP_ITER_MAX, KIND_UINT, "N", 1, GEAR_GPC_QP_ITER_MAX,
-     "GPC QP working-set changes per step (beyond: a feasible move, flagged capped)"},
-    {"smc-k", OPT_SMC_K, KIND_REAL, "K", 0, 10, "SMC reaching gain k"},
-    {"smc-phi", OPT_SMC_PHI, KIND_REAL, "P", 0.01, 10, "SMC boundary-layer width phi"},
     {"phase-lead-us", OPT_PHASE_LEAD_US, KIND_UINT, "US", 0, 0, NULL},
     {"help", OPT_HELP, KIND_FLAG, NULL, 0, 0, "this text"},
 };
@@ -113,8 +91,6 @@ void fw_opts_default(fw_opts_t *o)
 /* The current value of an option as text (for --help: the defaults). */
 static void value_text(const fw_opts_t *o, opt_id_t id, char *buf, size_t n)
 {
-    const gear_gpc_cfg_t *gpc = &o->app.ctrl.gpc;
-    const gear_smc_cfg_t *smc = &o->app.ctrl.smc;
     switch (id) {
     case OPT_STATS:
         snprintf(buf, n, "none");
@@ -146,43 +122,32 @@ static void value_text(const fw_opts_t *o, opt_id_t id, char *buf, size_t n)
     case OPT_IDLE_TIMEOUT_S:
         snprintf(buf, n, "%g", o->idle_timeout_s);
         break;
-    case OPT_GPC_D:
-        snprintf(buf, n, "%u", (unsigned)gpc->d);
-        break;
-    case OPT_GPC_LAMBDA:
-        snprintf(buf, n, "%g", gpc->lambda);
-        break;
-    case OPT_GPC_X_GAIN:
-        snprintf(buf, n, "%g", gpc->x_gain);
-        break;
-    case OPT_GPC_CONSTRAINED:
-        snprintf(buf, n, "%u", (unsigned)gpc->constrained);
-        break;
-    case OPT_GPC_U_MAX:
-        snprintf(buf, n, "%g", gpc->u_max);
-        break;
-    case OPT_GPC_DU_MAX:
-        snprintf(buf, n, "%g", gpc->du_max);
-        break;
-    case OPT_GPC_QP_ITER_MAX:
-        snprintf(buf, n, "%u", (unsigned)gpc->qp_iter_max);
-        break;
-    case OPT_SMC_K:
-        snprintf(buf, n, "%g", smc->k);
-        break;
-    case OPT_SMC_PHI:
-        snprintf(buf, n, "%g", smc->phi);
-        break;
     case OPT_IFACE:
     case OPT_NO_RT:
     case OPT_NO_PHASE_LOCK:
     case OPT_QUIET:
     case OPT_PHASE_LEAD_US:
+    case OPT_TUNING:
     case OPT_HELP:
     default:
         buf[0] = '\0';
         break;
     }
+}
+
+static void help_line(FILE *out, const char *name, const char *metavar, const char *help, bool ranged, double min,
+                      double max, const char *value)
+{
+    char head[64];
+    snprintf(head, sizeof head, "--%s%s%s", name, metavar != NULL ? " " : "", metavar != NULL ? metavar : "");
+    fprintf(out, "  %-26s %s", head, help);
+    if (ranged) {
+        fprintf(out, "; range [%g, %g]", min, max);
+    }
+    if (value[0] != '\0') {
+        fprintf(out, "; default %s", value);
+    }
+    fprintf(out, "\n");
 }
 
 void fw_opts_help(const char *prog, FILE *out)
@@ -193,22 +158,25 @@ void fw_opts_help(const char *prog, FILE *out)
     fprintf(out, "The gear firmware as a Linux SocketCAN process (see firmware/port/linux/gear_fw.c).\n\n");
     for (size_t i = 0; i < N_SPECS; i++) {
         const opt_spec_t *s = &SPECS[i];
+        char value[48];
+        if (s->id == OPT_HELP) { /* the tuning options before --help */
+            for (size_t t = 0; t < GEAR_APP_OPT_COUNT; t++) {
+                const gear_app_opt_t *a = &gear_app_opt_table[t];
+                const double v = gear_app_opt_get(&d.app, a);
+                if (a->kind == GEAR_APP_OPT_UINT) {
+                    snprintf(value, sizeof value, "%u", (unsigned)v);
+                } else {
+                    snprintf(value, sizeof value, "%g", v);
+                }
+                help_line(out, a->name, a->metavar, a->help, true, a->min, a->max, value);
+            }
+        }
         if (s->help == NULL) {
             continue; /* removed options are not listed */
         }
-        char head[64];
-        char value[48];
-        snprintf(head, sizeof head, "--%s%s%s", s->name, s->metavar != NULL ? " " : "",
-                 s->metavar != NULL ? s->metavar : "");
-        fprintf(out, "  %-26s %s", head, s->help);
-        if (s->kind == KIND_UINT || s->kind == KIND_REAL) {
-            fprintf(out, "; range [%g, %g]", s->min, s->max);
-        }
         value_text(&d, s->id, value, sizeof value);
-        if (value[0] != '\0') {
-            fprintf(out, "; default %s", value);
-        }
-        fprintf(out, "\n");
+        help_line(out, s->name, s->metavar, s->help, s->kind == KIND_UINT || s->kind == KIND_REAL, s->min, s->max,
+                  value);
     }
     fprintf(out, "\nExit status: 0 done, 2 bad usage, 3 set-up failed, 4 the bus failed, 5 the plant was silent.\n");
 }
@@ -223,13 +191,18 @@ static const opt_spec_t *spec_of(int id)
     return NULL;
 }
 
-static int range_error(FILE *err, const char *prog, const opt_spec_t *s, const char *v)
+static const gear_app_opt_t *tuning_of(int id)
 {
-    if (s->kind == KIND_UINT) {
-        fprintf(err, "%s: --%s %s: not an integer in [%g, %g]\n", prog, s->name, v, s->min, s->max);
-    } else {
-        fprintf(err, "%s: --%s %s: not a number in [%g, %g]\n", prog, s->name, v, s->min, s->max);
+    if (id < OPT_TUNING || id >= OPT_TUNING + (int)GEAR_APP_OPT_COUNT) {
+        return NULL;
     }
+    return &gear_app_opt_table[id - OPT_TUNING];
+}
+
+static int range_error(FILE *err, const char *prog, const char *name, bool integer, double min, double max,
+                       const char *v)
+{
+    fprintf(err, "%s: --%s %s: not %s in [%g, %g]\n", prog, name, v, integer ? "an integer" : "a number", min, max);
     fprintf(err, "(%s --help lists every option with its range and default)\n", prog);
     return FW_EXIT_USAGE;
 }
@@ -262,23 +235,34 @@ static bool parse_real(const char *v, const opt_spec_t *s, double *out)
 
 int fw_opts_parse(int argc, char **argv, fw_opts_t *o, FILE *out, FILE *err)
 {
-    static struct option longopts[N_SPECS + 1u];
+    static struct option longopts[N_SPECS + GEAR_APP_OPT_COUNT + 1u];
     for (size_t i = 0; i < N_SPECS; i++) {
         longopts[i] = (struct option){SPECS[i].name, SPECS[i].kind == KIND_FLAG ? no_argument : required_argument,
                                       NULL, (int)SPECS[i].id};
     }
-    longopts[N_SPECS] = (struct option){NULL, 0, NULL, 0};
+    for (size_t i = 0; i < GEAR_APP_OPT_COUNT; i++) {
+        longopts[N_SPECS + i] = (struct option){gear_app_opt_table[i].name, required_argument, NULL, OPT_TUNING + (int)i};
+    }
+    longopts[N_SPECS + GEAR_APP_OPT_COUNT] = (struct option){NULL, 0, NULL, 0};
     const char *prog = argv[0];
     fw_opts_default(o);
     opterr = 0; /* our own messages, with the range */
     optind = 1;
     int c;
     while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
+        const gear_app_opt_t *t = tuning_of(c);
+        if (t != NULL) {
+            if (gear_app_opt_set(&o->app, t, optarg) != 0) {
+                return range_error(err, prog, t->name, t->kind == GEAR_APP_OPT_UINT, t->min, t->max, optarg);
+            }
+            continue;
+        }
         const opt_spec_t *s = spec_of(c);
         if (c == '?' || c == ':' || s == NULL) {
             const char *bad = (optind > 0 && optind <= argc) ? argv[optind - 1] : "?";
-            if (optopt != 0 && spec_of(optopt) != NULL) {
-                fprintf(err, "%s: --%s needs a value\n", prog, spec_of(optopt)->name);
+            if (optopt != 0 && (spec_of(optopt) != NULL || tuning_of(optopt) != NULL)) {
+                fprintf(err, "%s: --%s needs a value\n", prog,
+                        spec_of(optopt) != NULL ? spec_of(optopt)->name : tuning_of(optopt)->name);
             } else {
                 fprintf(err, "%s: unknown option %s\n", prog, bad);
             }
@@ -290,7 +274,7 @@ int fw_opts_parse(int argc, char **argv, fw_opts_t *o, FILE *out, FILE *err)
         double x = 0.0;
         if ((s->kind == KIND_UINT && s->id != OPT_PHASE_LEAD_US && !parse_uint(v, s, &n)) ||
             (s->kind == KIND_REAL && !parse_real(v, s, &x))) {
-            return range_error(err, prog, s, v);
+            return range_error(err, prog, s->name, s->kind == KIND_UINT, s->min, s->max, v);
         }
         switch (s->id) {
         case OPT_HELP:
@@ -345,40 +329,13 @@ int fw_opts_parse(int argc, char **argv, fw_opts_t *o, FILE *out, FILE *err)
         case OPT_QUIET:
             o->quiet = true;
             break;
-        case OPT_GPC_D:
-            o->app.ctrl.gpc.d = (uint8_t)n;
-            o->app.ctrl.gpc.n1 = 0u; /* N1 = d + 1: cost the predictions the input can reach */
-            break;
-        case OPT_GPC_LAMBDA:
-            o->app.ctrl.gpc.lambda = x;
-            break;
-        case OPT_GPC_X_GAIN:
-            o->app.ctrl.gpc.x_gain = x;
-            break;
-        case OPT_GPC_CONSTRAINED:
-            o->app.ctrl.gpc.constrained = (uint8_t)n;
-            break;
-        case OPT_GPC_U_MAX:
-            o->app.ctrl.gpc.u_max = x;
-            break;
-        case OPT_GPC_DU_MAX:
-            o->app.ctrl.gpc.du_max = x;
-            break;
-        case OPT_GPC_QP_ITER_MAX:
-            o->app.ctrl.gpc.qp_iter_max = (uint16_t)n;
-            break;
-        case OPT_SMC_K:
-            o->app.ctrl.smc.k = x;
-            break;
-        case OPT_SMC_PHI:
-            o->app.ctrl.smc.phi = x;
-            break;
         case OPT_PHASE_LEAD_US:
             fprintf(err,
                     "%s: --phase-lead-us was removed: the real-time tick now runs on the state frame's arrival, "
                     "with a stale tick --deadline-margin-us after its expected arrival\n",
                     prog);
             return FW_EXIT_USAGE;
+        case OPT_TUNING: /* handled above */
         default:
             return FW_EXIT_USAGE;
         }
