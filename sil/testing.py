@@ -10,13 +10,24 @@ or None at the timeout. Frames that fail the E2E or range checks are counted by 
     with BusTester("vcan0") as t:
         t.send("GearPlantState", {"X": 0.01, "Y": 0.01, "SampleCounter": 0})
         frame = t.expect("GearTorqueCmd", timeout_s=1.0, where={"AnsweredSample": 0})
+
+Also the helpers of the tests that compare a target with the SIL (tests/test_pil*.py):
+:func:`sil_batch` runs lock-step SIL runs (gear_fw over vcan, ``sil.cli.run.run_bus``) of named
+configurations in one user-mode Linux boot (natively where the kernel has CAN), and
+:func:`torque_counts` reads a run's commanded torque in counts of GearTorqueCmd.Torque.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import pickle
+import sys
 import time
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import can
 
@@ -101,3 +112,56 @@ def _matches(frame: DecodedFrame, where: Condition) -> bool:
     if callable(where):
         return bool(where(frame))
     return all(frame.signals.get(k) == v for k, v in where.items())
+
+
+# ---------------------------------------------------------------- SIL runs to compare a target with
+
+ROOT = Path(__file__).resolve().parents[1]
+_BATCH = "sil_batch.pickle"
+
+
+def sil_batch(out: Path, build: Path, cfgs: Mapping[str, Any], timeout_s: float = 600.0) -> dict[str, Path]:
+    """The lock-step SIL run of each named RunConfig into ``out/<name>`` (run_bus: gear_fw over vcan0),
+    all in one user-mode Linux boot where this kernel has no CAN. Returns the run folders; AssertionError
+    with the guest's output when a run fails (its logs stay in its folder)."""
+    from sil.bus import canenv
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / _BATCH).write_bytes(pickle.dumps(dict(cfgs)))
+    env = dict(os.environ, GEAR_SIL_BUS_CHILD="1", PYTHONPATH=str(ROOT))
+    res = canenv.run_with_vcan(
+        [sys.executable, "-m", "sil.testing", str(out), str(build)], cwd=ROOT, env=env, timeout_s=timeout_s
+    )
+    status_file = out / "batch.json"
+    status = json.loads(status_file.read_text()) if status_file.exists() else None
+    if res.returncode != 0 or status != {name: 0 for name in cfgs}:
+        raise AssertionError(
+            f"the SIL batch failed (status {res.returncode}, runs {status}):\n"
+            f"{res.stderr[-3000:]}\n{res.stdout[-2000:]}"
+        )
+    return {name: out / name for name in cfgs}
+
+
+def _sil_batch_main(out: Path, build: Path) -> int:
+    """The guest side of :func:`sil_batch`."""
+    from sil.cli.run import run_bus
+
+    cfgs = pickle.loads((out / _BATCH).read_bytes())
+    status = {name: run_bus(cfg, out / name, build, uml=True) for name, cfg in cfgs.items()}
+    (out / "batch.json").write_text(json.dumps(status))
+    return 0
+
+
+def torque_counts(run_dir: Path) -> Any:
+    """A run's commanded torque (trace.csv u_cmd) in counts of GearTorqueCmd.Torque (numpy int64)."""
+    import numpy as np
+
+    from sil.analysis.trace import read_trace
+    from sil.contract.hot import HotCodec
+
+    u = read_trace(run_dir / "trace.csv").u_cmd
+    return np.round(u / HotCodec().u_scale).astype(np.int64)
+
+
+if __name__ == "__main__":
+    sys.exit(_sil_batch_main(Path(sys.argv[1]), Path(sys.argv[2])))

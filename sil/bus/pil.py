@@ -35,6 +35,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,6 +54,8 @@ BOARDS = {
 QEMU_MIN = (6, 0)  # mps2-an386 came with QEMU 6.0
 #: The image's report on its semihosting console (gear_pil_main.c, report()).
 PIL_LINE = re.compile(r"^PIL (.*)$", re.M)
+#: The image's line when it refuses its tuning (gear_pil_main.c, config_refused()).
+PIL_CONFIG = re.compile(r"^PIL CONFIG (.*)$", re.M)
 _KV = re.compile(r"(\w+)=(\S+)")
 
 
@@ -404,7 +407,13 @@ class QemuFirmware(Firmware):
         return rep
 
 
-def qemu_argv(machine: str, elf: Path, port: int) -> list[str]:
+def qemu_argv(machine: str, elf: Path, port: int, fw_args: Sequence[str] = ()) -> list[str]:
+    """QEMU's command line; ``fw_args`` (gear_fw's tuning options) reach the image as its semihosting
+    command line (gear_pil_main.c: the words after the program's name)."""
+    words = ["gear_pil", *fw_args]
+    if any(not w or " " in w for w in words):
+        raise PilError(f"a PIL image's option must be one word without blanks: {list(fw_args)}")
+    semi = ",".join(["enable=on", "target=native", *("arg=" + w.replace(",", ",,") for w in words)])
     return [
         "-M",
         machine,
@@ -414,7 +423,7 @@ def qemu_argv(machine: str, elf: Path, port: int) -> list[str]:
         "-icount",
         "shift=0",
         "-semihosting-config",
-        "enable=on,target=native",
+        semi,
         "-serial",
         f"tcp:127.0.0.1:{port},server=on,wait=on,nodelay=on",
         "-kernel",
@@ -422,8 +431,11 @@ def qemu_argv(machine: str, elf: Path, port: int) -> list[str]:
     ]
 
 
-def make_pil(target: str, numeric: str, build: Path, out: Path) -> tuple[QemuFirmware, SlcanLink]:
-    """QEMU with the target's image and the link to its UART (not started)."""
+def make_pil(
+    target: str, numeric: str, build: Path, out: Path, fw_args: Sequence[str] = ()
+) -> tuple[QemuFirmware, SlcanLink]:
+    """QEMU with the target's image and the link to its UART (not started); ``fw_args``: the tuning
+    as gear_fw options (RunConfig.firmware_tuning_args)."""
     machine = BOARDS[target][0] if target in BOARDS else target
     qemu = require_qemu(machine)
     elf = pil_image(target, numeric, build)
@@ -431,7 +443,7 @@ def make_pil(target: str, numeric: str, build: Path, out: Path) -> tuple[QemuFir
     link = SlcanLink(port, [], f"slcan:127.0.0.1:{port} (QEMU {machine} UART0)")
     fw = QemuFirmware(
         Path(qemu),
-        qemu_argv(machine, elf, port),
+        qemu_argv(machine, elf, port, fw_args),
         stats_path=out / "firmware_stats.json",
         log_path=out / "firmware.log",
         link=link,
@@ -452,14 +464,9 @@ def run_pil(cfg: Any, out: Path, build: Path, target: str) -> int:
             raise PilError(
                 "fault injection is not wired to the PIL targets yet (gear-sil faults runs the SIL)"
             )
-        if cfg.firmware_tuning_args():
-            raise PilError(
-                "the PIL image runs the default tuning (gear_app_default_cfg, compiled in): "
-                "drop the --gpc-*/--smc-* options or run --target sil"
-            )
         # the bus's name in the logs and the report: the target (frames.log is candump's format)
         cfg = dataclasses.replace(cfg, iface=target)
-        fw, link = make_pil(target, cfg.numeric, build, out)
+        fw, link = make_pil(target, cfg.numeric, build, out, cfg.firmware_tuning_args())
 
         def factory(ids: list[int]) -> SlcanLink:
             link.ids = frozenset(ids)
@@ -467,6 +474,11 @@ def run_pil(cfg: Any, out: Path, build: Path, target: str) -> int:
 
         Runner(cfg, out, fw, bus_factory=factory).run()
     except RunError as exc:
-        print(f"gear-sil: PIL run failed: {exc} (logs so far in {out})", file=sys.stderr)
+        err: RunError = exc
+        log = out / "firmware.log"
+        refused = PIL_CONFIG.findall(log.read_text(errors="replace")) if log.is_file() else []
+        if refused:  # the image refused its tuning and ended with status 2 (gear_pil_main.c)
+            err = PilError(f"the PIL image refused its tuning: {refused[-1]} (see {log})")
+        print(f"gear-sil: PIL run failed: {err} (logs so far in {out})", file=sys.stderr)
         return 1
     return 0

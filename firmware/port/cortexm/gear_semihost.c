@@ -1,8 +1,9 @@
-/* ARM semihosting calls (IHI 0080 sections 5.4 SYS_WRITE0, 5.17 SYS_EXIT_EXTENDED). */
+/* ARM semihosting calls (IHI 0080 sections 5.4 SYS_WRITE0, 5.6 SYS_GET_CMDLINE, 5.17 SYS_EXIT_EXTENDED). */
 #include "gear_semihost.h"
 
 enum {
     SEMI_SYS_WRITE0 = 0x04,
+    SEMI_SYS_GET_CMDLINE = 0x15,
     SEMI_SYS_EXIT_EXTENDED = 0x20,
     SEMI_ADP_STOPPED_APPLICATION_EXIT = 0x20026,
 };
@@ -52,6 +53,17 @@ void gear_semihost_put_hex32(uint32_t v)
     }
     buf[10] = '\0';
     gear_semihost_puts(buf);
+}
+
+int32_t gear_semihost_cmdline(char *buf, uint32_t size)
+{
+    /* the parameter block: the buffer and its size in; the length of the text (without NUL) out */
+    uint32_t block[2] = {(uint32_t)(uintptr_t)buf, size};
+    if ((buf == 0) || (size == 0u) || (semihost_call(SEMI_SYS_GET_CMDLINE, block) != 0u) || (block[1] >= size)) {
+        return -1;
+    }
+    buf[block[1]] = '\0';
+    return (int32_t)block[1];
 }
 
 void gear_semihost_exit(uint32_t status)

@@ -39,12 +39,19 @@
  * encoding of the torque and status frames), without the SLCAN line transport; it is timed in those
  * few segments (exact within one count per segment).
  *
+ * The tuning: gear_fw's --gpc-* / --smc-* options (firmware/app/gear_app_opts.h, the same table, the
+ * same exact conversion and range checks) from the semihosting command line (sil/bus/pil.py passes
+ * them as QEMU's -semihosting-config arg=...; the first word is the program's name). The image writes
+ * them as it got them ("PIL TUNING ..."); a bad one ends it before the first step with one line
+ * "PIL CONFIG <what, as gear_fw says it>" and status 2 (GEAR_PIL_EXIT_CONFIG).
+ *
  * The run ends when the host closes the channel (SLCAN "C"): the image writes one line of figures on
  * the semihosting console ("PIL key=value ...", read by sil/bus/pil.py) and exits with status 0. A
  * fault (HardFault, NMI, an unexpected interrupt) writes "PIL FAULT" and exits with status 3. */
 #include <stdint.h>
 
 #include "gear_app.h"
+#include "gear_app_opts.h"
 #include "gear_board.h"
 #include "gear_bxcan.h"
 #include "gear_cm_regs.h"
@@ -65,6 +72,11 @@
 #if !defined(GEAR_BOARD_MPS2_AN386) && !defined(GEAR_BOARD_MICROBIT)
 #error "the PIL image runs on QEMU mps2-an386 and microbit only"
 #endif
+#ifndef GEAR_PIL_CMDLINE_BYTES
+#define GEAR_PIL_CMDLINE_BYTES 512u /* the semihosting command line, with its NUL */
+#endif
+#define GEAR_PIL_ARGS_MAX 48u /* words on it */
+#define GEAR_PIL_EXIT_CONFIG 2u
 #define GEAR_PIL_EXIT_FAULT 3u
 #define GEAR_PIL_EXIT_SILENT 5u
 
@@ -270,10 +282,100 @@ static void step(uint64_t *vclock_us)
     run.stale_ticks += fresh ? 0u : 1u;
 }
 
+/* A refused configuration: one line, then status 2 (see the file comment). */
+__attribute__((noreturn)) static void config_refused(const gear_app_opt_error_t *err)
+{
+    char lo[16];
+    char hi[16];
+    gear_semihost_puts("PIL CONFIG ");
+    if (err == NULL) {
+        gear_semihost_puts("the semihosting command line cannot be read (longer than ");
+        gear_semihost_put_u32(GEAR_PIL_CMDLINE_BYTES - 1u);
+        gear_semihost_puts(" bytes, or more than ");
+        gear_semihost_put_u32(GEAR_PIL_ARGS_MAX - 1u);
+        gear_semihost_puts(" words?)");
+    } else if (err->code == -GEAR_APP_OPT_ECONFIG) {
+        /* as gear_fw reports gear_ctrl_cfg_check's issue */
+        (void)gear_app_opt_format_g(err->issue.value, lo, sizeof lo);
+        gear_semihost_puts(err->issue.param != NULL ? err->issue.param : "the configuration");
+        gear_semihost_puts(" = ");
+        gear_semihost_puts(lo);
+        (void)gear_app_opt_format_g(err->issue.min, lo, sizeof lo);
+        (void)gear_app_opt_format_g(err->issue.max, hi, sizeof hi);
+        gear_semihost_puts(", allowed [");
+        gear_semihost_puts(lo);
+        gear_semihost_puts(", ");
+        gear_semihost_puts(hi);
+        gear_semihost_puts("] (");
+        gear_semihost_puts(err->issue.why != NULL ? err->issue.why : "");
+        gear_semihost_puts(")");
+    } else if (err->code == -GEAR_APP_OPT_ERANGE) {
+        /* gear_fw's words: "--gpc-lambda 0: not a number in [1e-12, 1e+06]" */
+        (void)gear_app_opt_format_g(err->opt->min, lo, sizeof lo);
+        (void)gear_app_opt_format_g(err->opt->max, hi, sizeof hi);
+        gear_semihost_puts("--");
+        gear_semihost_puts(err->opt->name);
+        gear_semihost_puts(" ");
+        gear_semihost_puts(err->value);
+        gear_semihost_puts(err->opt->kind == GEAR_APP_OPT_UINT ? ": not an integer in [" : ": not a number in [");
+        gear_semihost_puts(lo);
+        gear_semihost_puts(", ");
+        gear_semihost_puts(hi);
+        gear_semihost_puts("]");
+    } else if (err->code == -GEAR_APP_OPT_EVALUE) {
+        gear_semihost_puts("--");
+        gear_semihost_puts(err->opt->name);
+        gear_semihost_puts(" needs a value");
+    } else {
+        gear_semihost_puts("unknown option ");
+        gear_semihost_puts(err->arg);
+        gear_semihost_puts(" (the PIL image takes gear_fw's tuning options --gpc-* and --smc-*)");
+    }
+    gear_semihost_puts("\n");
+    gear_semihost_exit(GEAR_PIL_EXIT_CONFIG);
+}
+
+/* The default tuning with the command line's options applied (see the file comment). */
+static void tuning_from_cmdline(gear_app_cfg_t *cfg)
+{
+    static char line[GEAR_PIL_CMDLINE_BYTES];
+    static const char *argv[GEAR_PIL_ARGS_MAX];
+    if (gear_semihost_cmdline(line, sizeof line) < 0) {
+        config_refused(NULL);
+    }
+    int argc = 0; /* split at blanks, in place */
+    for (char *p = line; *p != '\0';) {
+        while (*p == ' ') {
+            *p++ = '\0';
+        }
+        if (*p == '\0') {
+            break;
+        }
+        if (argc == (int)GEAR_PIL_ARGS_MAX) {
+            config_refused(NULL);
+        }
+        argv[argc++] = p;
+        while ((*p != ' ') && (*p != '\0')) {
+            p++;
+        }
+    }
+    gear_semihost_puts("PIL TUNING");
+    for (int i = 1; i < argc; i++) {
+        gear_semihost_puts(" ");
+        gear_semihost_puts(argv[i]);
+    }
+    gear_semihost_puts(argc > 1 ? "\n" : " default\n");
+    gear_app_opt_error_t err;
+    if ((argc > 1) && (gear_app_opts_apply(cfg, argc - 1, &argv[1], &err) != 0)) {
+        config_refused(&err);
+    }
+}
+
 int main(void)
 {
     gear_app_cfg_t cfg;
     gear_app_default_cfg(&cfg);
+    tuning_from_cmdline(&cfg);
     if (gear_app_init(&app, &cfg) != 0) {
         gear_port_fault(0u);
     }
