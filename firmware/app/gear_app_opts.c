@@ -2,6 +2,7 @@
 #include "gear_app_opts.h"
 
 #include <stdbool.h>
+#include <string.h> /* memcpy */
 
 /* The ranges the core checks at init (gear_gpc_init: lambda in [1e-12, 1e6], x_gain in [0, 10],
  * d in [0, GEAR_GPC_D_MAX]; gear_smc_init: k in [0, 10], phi in [0.01, 10]). Checked here as well so
@@ -9,22 +10,27 @@
 #define GPC_LAMBDA_MIN 1e-12
 #define GPC_LAMBDA_MAX 1e6
 
+/* An option's field: its offset in gear_app_cfg_t and its size. */
+#define FIELD(member) offsetof(gear_app_cfg_t, member), (uint8_t)sizeof(((gear_app_cfg_t *)0)->member)
+
 const gear_app_opt_t gear_app_opt_table[GEAR_APP_OPT_COUNT] = {
     {"gpc-d", GEAR_APP_OPT_GPC_D, GEAR_APP_OPT_UINT, "N", 0, GEAR_GPC_D_MAX,
-     "GPC model dead time d in samples (N1 = d + 1)"},
+     "GPC model dead time d in samples (N1 = d + 1)", FIELD(ctrl.gpc.d)},
     {"gpc-lambda", GEAR_APP_OPT_GPC_LAMBDA, GEAR_APP_OPT_REAL, "L", GPC_LAMBDA_MIN, GPC_LAMBDA_MAX,
-     "GPC control weight lambda"},
-    {"gpc-x-gain", GEAR_APP_OPT_GPC_X_GAIN, GEAR_APP_OPT_REAL, "G", 0, 10, "GPC outer x gain"},
+     "GPC control weight lambda", FIELD(ctrl.gpc.lambda)},
+    {"gpc-x-gain", GEAR_APP_OPT_GPC_X_GAIN, GEAR_APP_OPT_REAL, "G", 0, 10, "GPC outer x gain", FIELD(ctrl.gpc.x_gain)},
     {"gpc-constrained", GEAR_APP_OPT_GPC_CONSTRAINED, GEAR_APP_OPT_UINT, "0|1", 0, 1,
-     "1: the GPC's moves from the QP with |u| <= u_max and |du| <= du_max over the horizon"},
+     "1: the GPC's moves from the QP with |u| <= u_max and |du| <= du_max over the horizon",
+     FIELD(ctrl.gpc.constrained)},
     {"gpc-u-max", GEAR_APP_OPT_GPC_U_MAX, GEAR_APP_OPT_REAL, "U", 1e-6, 8,
-     "GPC torque limit u_max (a clip when unconstrained)"},
+     "GPC torque limit u_max (a clip when unconstrained)", FIELD(ctrl.gpc.u_max)},
     {"gpc-du-max", GEAR_APP_OPT_GPC_DU_MAX, GEAR_APP_OPT_REAL, "DU", 1e-6, 8,
-     "GPC torque change limit per sample du_max"},
+     "GPC torque change limit per sample du_max", FIELD(ctrl.gpc.du_max)},
     {"gpc-qp-iter-max", GEAR_APP_OPT_GPC_QP_ITER_MAX, GEAR_APP_OPT_UINT, "N", 1, GEAR_GPC_QP_ITER_MAX,
-     "GPC QP working-set changes per step (beyond: a feasible move, flagged capped)"},
-    {"smc-k", GEAR_APP_OPT_SMC_K, GEAR_APP_OPT_REAL, "K", 0, 10, "SMC reaching gain k"},
-    {"smc-phi", GEAR_APP_OPT_SMC_PHI, GEAR_APP_OPT_REAL, "P", 0.01, 10, "SMC boundary-layer width phi"},
+     "GPC QP working-set changes per step (beyond: a feasible move, flagged capped)", FIELD(ctrl.gpc.qp_iter_max)},
+    {"smc-k", GEAR_APP_OPT_SMC_K, GEAR_APP_OPT_REAL, "K", 0, 10, "SMC reaching gain k", FIELD(ctrl.smc.k)},
+    {"smc-phi", GEAR_APP_OPT_SMC_PHI, GEAR_APP_OPT_REAL, "P", 0.01, 10, "SMC boundary-layer width phi",
+     FIELD(ctrl.smc.phi)},
 };
 
 /* ------------------------------------------------------------------ exact decimal <-> double */
@@ -513,71 +519,35 @@ int gear_app_opt_set(gear_app_cfg_t *cfg, const gear_app_opt_t *opt, const char 
     } else if ((gear_app_opt_parse_real(text, &x) != 0) || !(x >= opt->min) || !(x <= opt->max)) {
         return -GEAR_APP_OPT_ERANGE;
     }
-    gear_gpc_cfg_t *gpc = &cfg->ctrl.gpc;
-    gear_smc_cfg_t *smc = &cfg->ctrl.smc;
-    switch (opt->id) {
-    case GEAR_APP_OPT_GPC_D:
-        gpc->d = (uint8_t)n;
-        gpc->n1 = 0u; /* N1 = d + 1: cost the predictions the input can reach */
-        break;
-    case GEAR_APP_OPT_GPC_LAMBDA:
-        gpc->lambda = x;
-        break;
-    case GEAR_APP_OPT_GPC_X_GAIN:
-        gpc->x_gain = x;
-        break;
-    case GEAR_APP_OPT_GPC_CONSTRAINED:
-        gpc->constrained = (uint8_t)n;
-        break;
-    case GEAR_APP_OPT_GPC_U_MAX:
-        gpc->u_max = x;
-        break;
-    case GEAR_APP_OPT_GPC_DU_MAX:
-        gpc->du_max = x;
-        break;
-    case GEAR_APP_OPT_GPC_QP_ITER_MAX:
-        gpc->qp_iter_max = (uint16_t)n;
-        break;
-    case GEAR_APP_OPT_SMC_K:
-        smc->k = x;
-        break;
-    case GEAR_APP_OPT_SMC_PHI:
-        smc->phi = x;
-        break;
-    case GEAR_APP_OPT_COUNT:
-    default:
-        return -GEAR_APP_OPT_ERANGE;
+    unsigned char *field = (unsigned char *)cfg + opt->offset;
+    if (opt->bytes == sizeof(double)) {
+        memcpy(field, &x, sizeof x);
+    } else if (opt->bytes == sizeof(uint16_t)) {
+        const uint16_t v = (uint16_t)n;
+        memcpy(field, &v, sizeof v);
+    } else {
+        *field = (uint8_t)n;
+    }
+    if (opt->id == GEAR_APP_OPT_GPC_D) {
+        cfg->ctrl.gpc.n1 = 0u; /* N1 = d + 1: cost the predictions the input can reach */
     }
     return 0;
 }
 
 double gear_app_opt_get(const gear_app_cfg_t *cfg, const gear_app_opt_t *opt)
 {
-    const gear_gpc_cfg_t *gpc = &cfg->ctrl.gpc;
-    const gear_smc_cfg_t *smc = &cfg->ctrl.smc;
-    switch (opt->id) {
-    case GEAR_APP_OPT_GPC_D:
-        return (double)gpc->d;
-    case GEAR_APP_OPT_GPC_LAMBDA:
-        return gpc->lambda;
-    case GEAR_APP_OPT_GPC_X_GAIN:
-        return gpc->x_gain;
-    case GEAR_APP_OPT_GPC_CONSTRAINED:
-        return (double)gpc->constrained;
-    case GEAR_APP_OPT_GPC_U_MAX:
-        return gpc->u_max;
-    case GEAR_APP_OPT_GPC_DU_MAX:
-        return gpc->du_max;
-    case GEAR_APP_OPT_GPC_QP_ITER_MAX:
-        return (double)gpc->qp_iter_max;
-    case GEAR_APP_OPT_SMC_K:
-        return smc->k;
-    case GEAR_APP_OPT_SMC_PHI:
-        return smc->phi;
-    case GEAR_APP_OPT_COUNT:
-    default:
-        return 0.0;
+    const unsigned char *field = (const unsigned char *)cfg + opt->offset;
+    if (opt->bytes == sizeof(double)) {
+        double x;
+        memcpy(&x, field, sizeof x);
+        return x;
     }
+    if (opt->bytes == sizeof(uint16_t)) {
+        uint16_t v;
+        memcpy(&v, field, sizeof v);
+        return (double)v;
+    }
+    return (double)*field;
 }
 
 int gear_app_opts_apply(gear_app_cfg_t *cfg, int argc, const char *const *argv, gear_app_opt_error_t *err)

@@ -66,6 +66,8 @@ typedef struct {
     double min; /* the allowed range, inclusive */
     double max;
     const char *help;
+    size_t offset; /* the field in gear_app_cfg_t */
+    uint8_t bytes; /* its size: 1 or 2 (an unsigned integer), 8 (a double) */
 } gear_app_opt_t;
 
 /* The table, in gear_fw's --help order. */

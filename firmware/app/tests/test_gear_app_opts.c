@@ -168,6 +168,8 @@ static void test_table_agrees_with_the_core(void)
         const gear_app_opt_t *o = &gear_app_opt_table[i];
         CHECK(gear_app_opt_find(o->name) == o);
         CHECK_EQ_INT(o->id, i);
+        CHECK(o->bytes == ((o->kind == GEAR_APP_OPT_REAL) ? sizeof(double) : o->bytes));
+        CHECK(o->kind == GEAR_APP_OPT_REAL || o->max < (double)(1u << (8u * o->bytes))); /* fits its field */
         /* the range is inside what the conversion takes: {0} and [TINY, HUGE] */
         CHECK(o->min == 0.0 || (o->min >= GEAR_APP_OPT_TINY && o->min <= GEAR_APP_OPT_HUGE));
         CHECK(o->max >= GEAR_APP_OPT_TINY && o->max <= GEAR_APP_OPT_HUGE);
@@ -196,6 +198,25 @@ static void test_table_agrees_with_the_core(void)
     CHECK_EQ_INT(gear_app_opt_set(&cfg, gear_app_opt_find("gpc-d"), "2"), 0);
     CHECK_EQ_INT(cfg.ctrl.gpc.d, 2);
     CHECK_EQ_INT(cfg.ctrl.gpc.n1, 0); /* N1 = d + 1 */
+    /* each option sets its own field and nothing else (the table's offsets) */
+    static const char *const values[GEAR_APP_OPT_COUNT] = {"3", "0.125", "0.5", "1", "0.75", "0.0625", "7", "1.5", "0.25"};
+    gear_app_cfg_t want;
+    gear_app_default_cfg(&want);
+    want.ctrl.gpc.d = 3u;
+    want.ctrl.gpc.n1 = 0u;
+    want.ctrl.gpc.lambda = 0.125;
+    want.ctrl.gpc.x_gain = 0.5;
+    want.ctrl.gpc.constrained = 1u;
+    want.ctrl.gpc.u_max = 0.75;
+    want.ctrl.gpc.du_max = 0.0625;
+    want.ctrl.gpc.qp_iter_max = 7u;
+    want.ctrl.smc.k = 1.5;
+    want.ctrl.smc.phi = 0.25;
+    gear_app_default_cfg(&cfg);
+    for (size_t i = 0; i < GEAR_APP_OPT_COUNT; i++) {
+        CHECK_EQ_INT(gear_app_opt_set(&cfg, &gear_app_opt_table[i], values[i]), 0);
+    }
+    CHECK(memcmp(&cfg, &want, sizeof cfg) == 0);
 }
 
 static void test_apply(void)
