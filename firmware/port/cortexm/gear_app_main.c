@@ -15,6 +15,7 @@
 #include <stdint.h>
 
 #include "gear_app.h"
+#include "gear_app_can.h"
 #include "gear_board.h"
 #include "gear_boot.h"
 #include "gear_bxcan.h"
@@ -55,32 +56,6 @@ __attribute__((noreturn)) void gear_port_fault(uint32_t exception_number)
 void gear_isr_can_rx0(void) { gear_bxcan_isr(); }
 void gear_isr_can_sce(void) { gear_bxcan_isr(); }
 
-static void send(const gear_app_frame_t *f)
-{
-    gear_bxcan_frame_t tx = {f->id, f->dlc, {0}};
-    for (uint32_t i = 0u; (i < f->dlc) && (i < 8u); i++) {
-        tx.data[i] = f->data[i];
-    }
-    (void)gear_bxcan_send(&tx); /* a full mailbox set is counted by the driver (tx_busy) */
-}
-
-static void note_port(const gear_clock_status_t *clk)
-{
-    gear_bxcan_counters_t c;
-    gear_bxcan_counters(&c);
-    const gear_app_port_status_t st = {
-        .error_warning = c.error_warning,
-        .error_passive = c.error_passive,
-        .bus_off = c.bus_off,
-        .lec_events = c.lec_events,
-        .rx_dropped = c.rx_dropped,
-        .last_error_code = c.last_error_code,
-        .clock = (gear_clock_src_t)clk->source,
-        .clock_fallback = clk->fallback,
-    };
-    (void)gear_app_note_port(&app, &st); /* valid by construction */
-}
-
 int main(void)
 {
     gear_app_cfg_t cfg;
@@ -113,13 +88,14 @@ int main(void)
         while (gear_bxcan_receive(&rx)) { /* at most GEAR_BXCAN_RX_RING frames are queued */
             (void)gear_app_on_frame(&app, rx.id, rx.data, rx.dlc, now_us); /* rejections are counted */
         }
-        note_port(&boot.clock);
+        gear_app_can_note_port(&app, (gear_clock_src_t)boot.clock.source, boot.clock.fallback);
         gear_app_out_t out;
         int n = gear_app_tick(&app, now_us, &out);
         if (n >= 1) {
-            send(&out.torque);
+            /* a full mailbox set is counted by the driver (tx_busy) */
+            (void)gear_app_can_send(&out.torque);
             if (out.status_valid) {
-                send(&out.status);
+                (void)gear_app_can_send(&out.status);
             }
         }
         bool met = gear_tick_end();

@@ -20,21 +20,13 @@
 #include "gear_check.h"
 #include "gear_clock.h"
 #include "gear_iwdg.h"
+#include "gear_sim_regs.h"
 #include "gear_stm32_regs.h"
 
-/* ------------------------------------------------------------------ the register file */
+/* ------------------------------------------------------------------ the hardware model */
 
-#define SIM_REGS 256u
-#define SIM_LOG 4096u
-
+/* on the simulated register file (gear_sim_regs.h) */
 static struct {
-    uintptr_t addr[SIM_REGS];
-    volatile uint32_t value[SIM_REGS];
-    unsigned n;
-    uintptr_t log_addr[SIM_LOG]; /* every access in order, with the value before it */
-    uint32_t log_value[SIM_LOG];
-    unsigned log_n;
-    /* the hardware model */
     int hse_works;
     int pll_works;
     int can_enter_init;   /* INRQ -> INAK */
@@ -43,36 +35,12 @@ static struct {
     unsigned hse_polls;   /* polls of HSERDY before it sets */
 } sim;
 
-static unsigned slot(uintptr_t addr)
-{
-    for (unsigned i = 0; i < sim.n; i++) {
-        if (sim.addr[i] == addr) {
-            return i;
-        }
-    }
-    if (sim.n == SIM_REGS) {
-        abort();
-    }
-    sim.addr[sim.n] = addr;
-    sim.value[sim.n] = 0u;
-    return sim.n++;
-}
-
-volatile uint32_t *gear_sim_reg(uintptr_t addr)
-{
-    const unsigned i = slot(addr);
-    if (sim.log_n < SIM_LOG) {
-        sim.log_addr[sim.log_n] = addr;
-        sim.log_value[sim.log_n] = sim.value[i];
-        sim.log_n++;
-    }
-    return &sim.value[i];
-}
-
+volatile uint32_t *gear_sim_reg(uintptr_t addr) { return gear_sim_regs_access(addr); }
 
 static void sim_reset(int hse_works, int pll_works, int can_enter_init, int can_leave_after)
 {
-    memset((void *)&sim, 0, sizeof sim);
+    memset(&sim, 0, sizeof sim);
+    gear_sim_regs_reset();
     sim.hse_works = hse_works;
     sim.pll_works = pll_works;
     sim.can_enter_init = can_enter_init;
@@ -81,14 +49,14 @@ static void sim_reset(int hse_works, int pll_works, int can_enter_init, int can_
     *gear_sim_reg(RCC_BASE + 0x00u) = RCC_CR_HSION | RCC_CR_HSIRDY | (0x10u << 3);
     *gear_sim_reg(CAN1_BASE + 0x000u) = 0x00010002u;
     *gear_sim_reg(CAN1_BASE + 0x004u) = 0x00000C02u;
-    sim.log_n = 0u;
+    gear_sim_regs_clear_log();
 }
 
 /* The hardware reacts to what software wrote, once per poll of a bounded wait. */
 void gear_sim_poll(volatile uint32_t *reg)
 {
     (void)reg;
-    volatile uint32_t *cr = &sim.value[slot(RCC_BASE + 0x00u)];
+    volatile uint32_t *cr = gear_sim_regs_cell(RCC_BASE + 0x00u);
     if ((*cr & RCC_CR_HSEON) != 0u && sim.hse_works) {
         if (++sim.hse_polls > 3u) {
             *cr |= RCC_CR_HSERDY;
@@ -103,16 +71,16 @@ void gear_sim_poll(volatile uint32_t *reg)
         *cr |= RCC_CR_PLLRDY;
     }
 #if defined(GEAR_BOARD_STM32F405)
-    volatile uint32_t *cfgr = &sim.value[slot(RCC_BASE + 0x08u)];
+    volatile uint32_t *cfgr = gear_sim_regs_cell(RCC_BASE + 0x08u);
 #else
-    volatile uint32_t *cfgr = &sim.value[slot(RCC_BASE + 0x04u)];
+    volatile uint32_t *cfgr = gear_sim_regs_cell(RCC_BASE + 0x04u);
 #endif
     if ((*cr & RCC_CR_PLLRDY) != 0u) {
         *cfgr = (*cfgr & ~RCC_CFGR_SWS_MASK) | ((*cfgr & RCC_CFGR_SW_MASK) << 2);
     }
-    sim.value[slot(IWDG_BASE + 0x0Cu)] = 0u; /* PVU/RVU done */
-    volatile uint32_t *mcr = &sim.value[slot(CAN1_BASE + 0x000u)];
-    volatile uint32_t *msr = &sim.value[slot(CAN1_BASE + 0x004u)];
+    (*gear_sim_regs_cell(IWDG_BASE + 0x0Cu)) = 0u; /* PVU/RVU done */
+    volatile uint32_t *mcr = gear_sim_regs_cell(CAN1_BASE + 0x000u);
+    volatile uint32_t *msr = gear_sim_regs_cell(CAN1_BASE + 0x004u);
     if ((*mcr & CAN_MCR_RESET) != 0u) {
         sim.can_inits++;
         *mcr = 0x00010002u; /* RESET self-clears, SLEEP set */
@@ -136,23 +104,27 @@ __attribute__((noreturn)) void gear_system_reset(void) { abort(); }
 
 /* ------------------------------------------------------------------ helpers */
 
-static uint32_t reg(uintptr_t addr) { return sim.value[slot(addr)]; }
+static uint32_t reg(uintptr_t addr) { return (*gear_sim_regs_cell(addr)); }
 
 static unsigned first_access(uintptr_t lo, uintptr_t hi)
 {
-    for (unsigned i = 0; i < sim.log_n; i++) {
-        if (sim.log_addr[i] >= lo && sim.log_addr[i] < hi) {
+    const gear_sim_access_t *log = NULL;
+    const unsigned n = gear_sim_regs_log(&log);
+    for (unsigned i = 0; i < n; i++) {
+        if (log[i].addr >= lo && log[i].addr < hi) {
             return i;
         }
     }
-    return SIM_LOG;
+    return GEAR_SIM_LOG;
 }
 
 /* Whether any logged value of the register at addr had a bit of mask set (or has it now). */
 static int ever_set(uintptr_t addr, uint32_t mask)
 {
-    for (unsigned i = 0; i < sim.log_n; i++) {
-        if (sim.log_addr[i] == addr && (sim.log_value[i] & mask) != 0u) {
+    const gear_sim_access_t *log = NULL;
+    const unsigned n = gear_sim_regs_log(&log);
+    for (unsigned i = 0; i < n; i++) {
+        if (log[i].addr == addr && (log[i].before & mask) != 0u) {
             return 1;
         }
     }
@@ -165,11 +137,13 @@ static int hsebyp_rule_kept(void)
 {
     int have = 0;
     uint32_t prev = 0u;
-    for (unsigned i = 0; i < sim.log_n; i++) {
-        if (sim.log_addr[i] != RCC_BASE + 0x00u) {
+    const gear_sim_access_t *log = NULL;
+    const unsigned n = gear_sim_regs_log(&log);
+    for (unsigned i = 0; i < n; i++) {
+        if (log[i].addr != RCC_BASE + 0x00u) {
             continue;
         }
-        const uint32_t v = sim.log_value[i];
+        const uint32_t v = log[i].before;
         if (have && ((v ^ prev) & RCC_CR_HSEBYP) != 0u && (((v | prev) & RCC_CR_HSEON) != 0u)) {
             return 0;
         }
@@ -299,7 +273,7 @@ static void test_pll_that_never_locks_is_reported(void)
     CHECK_EQ_INT(gear_boot(&b, IDS, 2u), -GEAR_CLOCK_ETIMEOUT);
     CHECK_EQ_INT(b.clock_rc, -GEAR_CLOCK_ETIMEOUT);
     CHECK_EQ_INT(b.can_tries, 0); /* CAN never started on a wrong clock */
-    CHECK_EQ_INT(first_access(CAN1_BASE, CAN1_BASE + 0x400u), SIM_LOG);
+    CHECK_EQ_INT(first_access(CAN1_BASE, CAN1_BASE + 0x400u), GEAR_SIM_LOG);
 }
 
 static void test_can_init_retried_then_given_up(void)

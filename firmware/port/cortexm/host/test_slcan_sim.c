@@ -8,38 +8,16 @@
 
 #include "gear_check.h"
 #include "gear_pil_uart.h"
+#include "gear_sim_regs.h"
 #include "gear_slcan.h"
-
-#define SIM_REGS 16u
-
-static struct {
-    uintptr_t addr[SIM_REGS];
-    uint32_t value[SIM_REGS];
-    unsigned n;
-} sim;
-
-static unsigned slot(uintptr_t addr)
-{
-    for (unsigned i = 0; i < sim.n; i++) {
-        if (sim.addr[i] == addr) {
-            return i;
-        }
-    }
-    if (sim.n == SIM_REGS) {
-        return 0u;
-    }
-    sim.addr[sim.n] = addr;
-    sim.value[sim.n] = 0u;
-    return sim.n++;
-}
 
 /* An access to DATA takes the received byte (RXFULL clears), as a read of the UART does. */
 volatile uint32_t *gear_sim_reg(uintptr_t addr)
 {
     if (addr == GEAR_PIL_UART_BASE + 0x000u) {
-        sim.value[slot(GEAR_PIL_UART_BASE + 0x004u)] &= ~GEAR_PIL_UART_STATE_RXFULL;
+        (*gear_sim_regs_cell(GEAR_PIL_UART_BASE + 0x004u)) &= ~GEAR_PIL_UART_STATE_RXFULL;
     }
-    return &sim.value[slot(addr)];
+    return gear_sim_regs_access(addr);
 }
 
 /* The transmitter takes every byte at once (TXFULL stays clear). */
@@ -50,11 +28,11 @@ void gear_sim_poll(volatile uint32_t *reg)
 
 static void rx_byte(uint8_t b, bool overrun)
 {
-    sim.value[slot(GEAR_PIL_UART_BASE + 0x000u)] = b;
-    sim.value[slot(GEAR_PIL_UART_BASE + 0x004u)] |=
+    (*gear_sim_regs_cell(GEAR_PIL_UART_BASE + 0x000u)) = b;
+    (*gear_sim_regs_cell(GEAR_PIL_UART_BASE + 0x004u)) |=
         GEAR_PIL_UART_STATE_RXFULL | (overrun ? GEAR_PIL_UART_STATE_RXOR : 0u);
     gear_bxcan_isr();
-    sim.value[slot(GEAR_PIL_UART_BASE + 0x004u)] &= ~GEAR_PIL_UART_STATE_RXOR; /* write-1-to-clear */
+    (*gear_sim_regs_cell(GEAR_PIL_UART_BASE + 0x004u)) &= ~GEAR_PIL_UART_STATE_RXOR; /* write-1-to-clear */
 }
 
 static void rx_str(const char *s)
@@ -80,7 +58,7 @@ static unsigned drain(gear_bxcan_frame_t *out, unsigned max)
 
 static void init(void)
 {
-    memset(&sim, 0, sizeof sim);
+    gear_sim_regs_reset();
     const gear_bxcan_cfg_t cfg = {.pclk_hz = 25000000u,
                                   .core_hz = 25000000u,
                                   .bitrate = 500000u,
@@ -90,8 +68,8 @@ static void init(void)
                                   .rx_id_count = 3u,
                                   .loopback = false};
     CHECK_EQ_INT(gear_bxcan_init(&cfg), 0);
-    sim.value[slot(GEAR_PIL_UART_BASE + 0x004u)] = 0u; /* the init's write-1-to-clear of RXOR, TXOR */
-    CHECK_EQ_INT(sim.value[slot(GEAR_PIL_UART_BASE + 0x010u)], 25000000u / GEAR_SLCAN_UART_BAUD);
+    (*gear_sim_regs_cell(GEAR_PIL_UART_BASE + 0x004u)) = 0u; /* the init's write-1-to-clear of RXOR, TXOR */
+    CHECK_EQ_INT((*gear_sim_regs_cell(GEAR_PIL_UART_BASE + 0x010u)), 25000000u / GEAR_SLCAN_UART_BAUD);
 }
 
 static void test_format_and_parse(void)

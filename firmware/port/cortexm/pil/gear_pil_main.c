@@ -51,6 +51,7 @@
 #include <stdint.h>
 
 #include "gear_app.h"
+#include "gear_app_can.h"
 #include "gear_app_opts.h"
 #include "gear_board.h"
 #include "gear_bxcan.h"
@@ -212,30 +213,9 @@ void gear_isr_can_sce(void) { gear_bxcan_isr(); }
 
 static void send(const gear_app_frame_t *f)
 {
-    gear_bxcan_frame_t tx = {f->id, f->dlc, {0}};
-    for (uint32_t i = 0u; (i < f->dlc) && (i < 8u); i++) {
-        tx.data[i] = f->data[i];
-    }
-    if (gear_bxcan_send(&tx) != 0) {
+    if (gear_app_can_send(f) != 0) {
         run.tx_errors++;
     }
-}
-
-static void note_port(void)
-{
-    gear_bxcan_counters_t c;
-    gear_bxcan_counters(&c);
-    const gear_app_port_status_t st = {
-        .error_warning = c.error_warning,
-        .error_passive = c.error_passive,
-        .bus_off = c.bus_off,
-        .lec_events = c.lec_events,
-        .rx_dropped = c.rx_dropped,
-        .last_error_code = c.last_error_code,
-        .clock = GEAR_CLOCK_SRC_HOST, /* the emulator's clock */
-        .clock_fallback = false,
-    };
-    (void)gear_app_note_port(&app, &st); /* valid by construction */
 }
 
 /* Whether a SilTick frame steps (see the file comment); a refused one changes nothing. */
@@ -260,7 +240,7 @@ static void step(uint64_t *vclock_us)
     const bool fresh = app.state_sup.fresh;
     *vclock_us += GEAR_PERIOD_US;
     const uint32_t t0 = gear_tick_now_cycles();
-    note_port();
+    gear_app_can_note_port(&app, GEAR_CLOCK_SRC_HOST, false); /* the emulator's clock */
     gear_app_out_t out;
     int n = gear_app_tick(&app, *vclock_us, &out);
     run.app_counts += gear_tick_now_cycles() - t0;
