@@ -7,7 +7,7 @@
  * which the compiler places or inlines in its main loop as it sees fit, with no call across files (the
  * STM32F072 image has about a hundred bytes of flash to spare; measured with tests/bench/arm_size.py:
  * 64 B less there than the two images' own copies, which GCC inlined at both send calls). Every file
- * that includes this header calls both. */
+ * that includes this header calls all three. */
 #ifndef GEAR_APP_CAN_H
 #define GEAR_APP_CAN_H
 
@@ -15,7 +15,9 @@
 #include <stdint.h>
 
 #include "gear_app.h"
+#include "gear_board.h"
 #include "gear_bxcan.h"
+#include "gear_cm_regs.h"
 
 /* Queues one application frame with the driver. Returns gear_bxcan_send's result (0, or negative:
  * all mailboxes full, counted by the driver as well). */
@@ -45,6 +47,19 @@ static void gear_app_can_note_port(gear_app_t *app, gear_clock_src_t clock, bool
         .clock_fallback = clock_fallback,
     };
     (void)gear_app_note_port(app, &st);
+}
+
+/* Enables the CAN driver's interrupts at priority 0x40, above SysTick's 0xFF: reception preempts the
+ * step (a frame is taken from the controller, or the UART, as it comes; the step runs in thread mode
+ * after SysTick). */
+static void gear_app_can_irq_enable(void)
+{
+    gear_nvic_set_priority(GEAR_BOARD_IRQN_CAN_RX0, 0x40u);
+    gear_nvic_enable(GEAR_BOARD_IRQN_CAN_RX0);
+#if GEAR_BOARD_IRQN_CAN_SCE != GEAR_BOARD_IRQN_CAN_RX0
+    gear_nvic_set_priority(GEAR_BOARD_IRQN_CAN_SCE, 0x40u);
+    gear_nvic_enable(GEAR_BOARD_IRQN_CAN_SCE);
+#endif
 }
 
 #endif /* GEAR_APP_CAN_H */

@@ -373,12 +373,7 @@ int main(void)
         gear_port_fault(0u);
     }
     /* UART reception preempts the step (priority 0x40 vs SysTick 0xFF), as CAN RX0 on the chip. */
-    gear_nvic_set_priority(GEAR_BOARD_IRQN_CAN_RX0, 0x40u);
-    gear_nvic_enable(GEAR_BOARD_IRQN_CAN_RX0);
-#if GEAR_BOARD_IRQN_CAN_SCE != GEAR_BOARD_IRQN_CAN_RX0
-    gear_nvic_set_priority(GEAR_BOARD_IRQN_CAN_SCE, 0x40u);
-    gear_nvic_enable(GEAR_BOARD_IRQN_CAN_SCE);
-#endif
+    gear_app_can_irq_enable();
     const gear_tick_cfg_t tick_cfg = {GEAR_BOARD_CORE_HZ, GEAR_PERIOD_US, GEAR_DEADLINE_US};
     if (gear_tick_start(&tick_cfg) != 0) {
         gear_port_fault(0u);
