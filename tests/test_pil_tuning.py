@@ -19,7 +19,7 @@ import pytest
 
 from sil.testing import sil_batch, torque_counts
 
-pytestmark = pytest.mark.slow  # one QEMU run and one user-mode Linux boot, about half a minute
+pytestmark = pytest.mark.slow  # one QEMU run and one user-mode Linux boot: about 15 s
 
 DURATION = 10.0
 ENGAGE = 5.0
