@@ -4,8 +4,8 @@
 
 Short runs (20 tau: chaos for 10, the GPC for 10): PIL on the M4 fixed and float, on the M0 fixed, and
 on the M4 fixed with malformed SLCAN lines written among the frames; the SIL (gear_fw over vcan, in one
-user-mode Linux boot where the kernel has no CAN) of the same scenario for both numeric builds. This
-file is also the SIL batch driver (``python tests/test_pil.py OUT BUILD``, inside the guest).
+user-mode Linux boot where the kernel has no CAN: sil.testing.sil_batch) of the same scenario for both
+numeric builds.
 """
 
 from __future__ import annotations
@@ -40,36 +40,16 @@ def _cfg(numeric: str, **kw: Any) -> Any:
     return RunConfig(controller="gpc", numeric=numeric, progress=False, **args)
 
 
-# ---------------------------------------------------------------- the SIL batch (runs where vcan is)
-
-
-def _sil_batch(out: Path, build: Path) -> None:
-    sys.path.insert(0, str(ROOT))
-    from sil.cli.run import run_bus
-
-    status = {n: run_bus(_cfg(n), out / f"sil-{n}", build, uml=True) for n in ("fixed", "float")}
-    (out / "batch.json").write_text(json.dumps(status))
+# ---------------------------------------------------------------- the SIL runs (where vcan is)
 
 
 @pytest.fixture(scope="module")
 def sil(build_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from sil.bus import canenv
+    """The SIL runs of the same scenario, both numeric builds, in one user-mode Linux boot."""
+    from sil.testing import sil_batch
 
     out = tmp_path_factory.mktemp("pil_sil")
-    env = dict(os.environ)
-    env["GEAR_SIL_BUS_CHILD"] = "1"
-    env["PYTHONPATH"] = str(ROOT)
-    res = canenv.run_with_vcan(
-        [sys.executable, str(Path(__file__).resolve()), str(out), str(build_dir)],
-        cwd=ROOT,
-        env=env,
-        timeout_s=600,
-    )
-    if res.returncode != 0 or not (out / "batch.json").exists():
-        pytest.fail(
-            f"the SIL batch failed (status {res.returncode}):\n{res.stderr[-3000:]}\n{res.stdout[-2000:]}"
-        )
-    assert json.loads((out / "batch.json").read_text()) == {"fixed": 0, "float": 0}
+    sil_batch(out, build_dir, {f"sil-{n}": _cfg(n) for n in ("fixed", "float")})
     return out
 
 
@@ -255,7 +235,3 @@ def test_an_image_that_does_not_answer_ends_with_a_clear_message(tmp_path: Path,
     assert (tmp_path / "run.json").exists() and (tmp_path / "config.json").exists()
     assert (tmp_path / "firmware.log").exists()
     assert "sent no frame" in json.loads((tmp_path / "run.json").read_text())["error"]
-
-
-if __name__ == "__main__":
-    _sil_batch(Path(sys.argv[1]), Path(sys.argv[2]))
