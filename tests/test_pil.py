@@ -80,12 +80,12 @@ def _pil(out: Path, build: Path, numeric: str, inject: bool = False, target: str
             link.ids = frozenset(ids)
             send = link.send
 
-            def send_with_garbage(can_id: int, data: bytes) -> None:
+            def send_with_garbage(can_id: int, data: bytes, own: bool = True) -> None:
                 if can_id == 0x020:
                     if sent["state"] == MALFORMED_AT:
                         link.write_raw(b"".join(m + b"\r" for m in MALFORMED))
                     sent["state"] += 1
-                send(can_id, data)
+                send(can_id, data, own)
 
             link.send = send_with_garbage  # type: ignore[method-assign]
             return link
