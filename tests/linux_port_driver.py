@@ -36,6 +36,8 @@ ERROR_FRAMES = {"warning": 2, "passive": 1, "bus_off": 1, "protocol": 3}
 RT_PLANT_SAMPLES = 300  # real time with a plant stand-in: 3 s
 FLOOD_CYCLES = 200
 FLOOD_BUDGET = 4
+FLOOD_RT_BUDGET = 8  # real time under a flood at one of our IDs: queues of about 8 frames
+FLOOD_SAMPLES = 60  # samples (lock-step, then real time) under a flood at one of our IDs
 STALE_MS_LONG = 5000  # lock-step scenarios that must see no stale tick while the driver runs
 
 
@@ -348,6 +350,64 @@ class Driver:
                 f.send_signal(signal.SIGINT)
                 f.wait(10)
 
+    def flooded(self, flood_id: int) -> None:
+        """While cangen floods one of our receive IDs at full rate: lock-step (per sample a command, a
+        state frame and the tick, each answered before the next), then real time with --rx-budget
+        FLOOD_RT_BUDGET (per sample a command and a state frame, then three of the firmware's
+        ticks). The other ID has its own socket and queue, so none of its frames is lost to the
+        flood (in real time the flood overflows its own queue: FLOOD_RT_BUDGET frames a tick are
+        read of it)."""
+        import can
+
+        name = f"flood_{flood_id:03x}"
+        flood = subprocess.Popen(
+            ["cangen", "vcan0", "-g", "0", "-L", "8", "-D", "r", "-I", f"{flood_id:03X}"],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        try:
+            seen = can.Bus(
+                channel="vcan0", interface="socketcan", can_filters=[{"can_id": flood_id, "can_mask": 0x7FF}]
+            )
+            flooding = seen.recv(10.0) is not None  # the flood is on the bus before the firmware starts
+            seen.shutdown()
+            bus = Torque()
+            proc, stats = self.start("float", f"{name}_lockstep", "--mode", "lockstep", "--stale-ms", "5000")
+            ready = self.bring_up(bus, lambda: bus.send(STATE_ID, self.state(0)))
+            answered = 0
+            for i in range(1, FLOOD_SAMPLES + 1):
+                bus.send(COMMAND_ID, self.command(i, 1))
+                bus.send(STATE_ID, self.state(i))
+                self.tick(bus, i)
+                answered += bus.next(5.0) is not None  # the tick's torque frame (stale or not)
+            bus.close()
+            self.finish(
+                f"{name}_lockstep", proc, stats, stop=True, ready=ready, flooding=flooding, answered=answered
+            )
+
+            proc, stats = self.start(
+                "float", f"{name}_realtime", "--mode", "realtime", "--rx-budget", str(FLOOD_RT_BUDGET)
+            )
+            bus = Torque()
+            ready = bus.wait_count(1, 10.0) >= 1  # its first (deadline) tick: the sockets are bound
+            for k in range(FLOOD_SAMPLES):
+                while bus.next(0.0) is not None:  # what came meanwhile, without waiting
+                    pass
+                bus.send(COMMAND_ID, self.command(k + 1, 2))
+                bus.send(STATE_ID, self.state(k + 1))
+                # three ticks later (the first may have been on its way): the firmware has read
+                # both frames (it reads every socket with budget left between two ticks), so no
+                # more than three of either ID are ever queued, whatever the load
+                bus.wait_count(len(bus.torque) + 3, 5.0)
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(30)
+            bus.close()
+            self.finish(f"{name}_realtime", proc, stats, ready=ready, flooding=flooding)
+        finally:
+            flood.send_signal(signal.SIGINT)
+            flood.wait(10)
+
     def realtime_cycles(self) -> None:
         proc, stats = self.start("float", "realtime_cycles", "--mode", "realtime", "--cycles", "50")
         self.finish("realtime_cycles", proc, stats)
@@ -387,6 +447,8 @@ class Driver:
             ("real time, SIGINT", self.realtime_sigint),
             ("real time with a plant", self.realtime_plant),
             ("real time under a flood", self.flood),
+            ("a flood at 0x020", lambda: self.flooded(STATE_ID)),
+            ("a flood at 0x030", lambda: self.flooded(COMMAND_ID)),
             ("interface down", self.iface_down),
             ("silent plant, bad usage", self.misc),
         ]

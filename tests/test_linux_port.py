@@ -159,17 +159,61 @@ def test_rejected_state_frames_never_tick_and_foreign_frames_never_arrive(port: 
 
 def test_flood_cannot_starve_the_step(port: dict) -> None:
     """cangen floods our state ID and random IDs at full rate: the run still completes its ticks,
-    the frames read between two ticks never exceed --rx-budget, and the budget was spent (the flood
-    did reach the socket)."""
+    the frames read from each socket between two ticks never exceed --rx-budget, and the state
+    socket's budget was spent (the flood did reach it)."""
     r = port["flood"]
     assert r["rc"] == 0, r["stderr"]
     st = r["stats"]
     assert st["exit_reason"] == "cycles done" and st["ticks"] == drv.FLOOD_CYCLES
     assert st["rx_budget"] == drv.FLOOD_BUDGET
-    assert 0 < st["rx_max_per_tick"] <= drv.FLOOD_BUDGET
+    # the budget is per receive socket (one per ID): a random ID may hit 0x030 as well
+    ids = st["rx_ids"]
+    assert set(ids) == {"0x020", "0x030"}
+    assert all(0 <= v["max_per_tick"] <= drv.FLOOD_BUDGET for v in ids.values())
+    assert ids["0x020"]["max_per_tick"] == drv.FLOOD_BUDGET and ids["0x020"]["budget_spent"] > 0
+    assert 0 < st["rx_max_per_tick"] <= drv.FLOOD_BUDGET * len(ids)
     assert st["rx_budget_spent"] > 0
     assert st["state_rejected"] > 0 and st["app"]["state_accepted"] <= st["state_rx"] - st["state_rejected"]
     assert st["app"]["unknown_id_frames"] == 0  # random IDs are stopped by the kernel filter
+
+
+def test_a_flood_at_one_receive_id_does_not_crowd_out_the_other(port: dict) -> None:
+    """A socket per receive ID: under a full-rate flood at GearCommand every state frame the driver
+    sent is read and accepted, and in lock-step no sample is stale (the tick never overtakes its
+    state frame); under one at GearPlantState every command is. In real time the flood overflowed
+    its own socket's queue only (per-ID kernel drops). Counts, not timing: at most one frame of
+    the other ID is queued at a time in lock-step (each tick is answered first), three in real
+    time (three ticks between samples), against a queue of about FLOOD_RT_BUDGET."""
+    n = drv.FLOOD_SAMPLES
+    for mode in ("lockstep", "realtime"):
+        r = port[f"flood_030_{mode}"]
+        assert r["rc"] == 0, r["stderr"]
+        assert r["ready"] and r["flooding"]
+        st = r["stats"]
+        m = 1 if mode == "lockstep" else 0  # the bring-up's state frame 0
+        assert st["state_rx"] == n + m and st["state_rejected"] == 0, mode
+        assert st["app"]["state_accepted"] == n + m, mode
+        ids = st["rx_ids"]
+        assert set(ids) == ({"0x020", "0x030", "0x7F0"} if mode == "lockstep" else {"0x020", "0x030"})
+        assert ids["0x020"]["kernel_drops"] == 0 and ids["0x030"]["frames"] > n, mode
+        assert st["kernel_drops"] == sum(v["kernel_drops"] for v in ids.values())
+    assert port["flood_030_lockstep"]["answered"] == n
+    assert port["flood_030_lockstep"]["stats"]["stream"]["stale_ticks"] == 0
+    rt = port["flood_030_realtime"]["stats"]["rx_ids"]["0x030"]
+    assert rt["kernel_drops"] > 0 and rt["budget_spent"] > 0  # the flood overflowed its own queue
+
+    for mode in ("lockstep", "realtime"):
+        r = port[f"flood_020_{mode}"]
+        assert r["rc"] == 0, r["stderr"]
+        assert r["ready"] and r["flooding"]
+        st = r["stats"]
+        # the flood's forged state frames cost no command
+        assert st["command_rx"] == n and st["app"]["command_accepted"] == n, mode
+        ids = st["rx_ids"]
+        assert ids["0x030"]["kernel_drops"] == 0 and ids["0x020"]["frames"] > n, mode
+    assert port["flood_020_lockstep"]["answered"] == n
+    rt = port["flood_020_realtime"]["stats"]["rx_ids"]["0x020"]
+    assert rt["kernel_drops"] > 0 and rt["budget_spent"] > 0
 
 
 def test_interface_down_is_a_clear_error_with_stats(port: dict) -> None:

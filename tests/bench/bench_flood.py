@@ -209,6 +209,12 @@ def _summarise_run(res: dict[str, Any], frames_log: Path, clean: bool) -> dict[s
             "state_rejected": fw.get("state_rejected"),
             "kernel_drops": fw.get("kernel_drops"),
             "rx_budget_spent": fw.get("rx_budget_spent"),
+            # the commands that got through (the plant runner sends one per sample when due); per
+            # receive socket (gear_fw with a socket per ID): frames read, its kernel drops
+            "command_rx": fw.get("command_rx"),
+            "command_rejects": fw.get("command_rejects"),
+            "command_accepted": (fw.get("app") or {}).get("command_accepted"),
+            "rx_ids": fw.get("rx_ids"),
             "trigger": fw.get("trigger", "phase lock (before the frame-triggered tick)"),
         }
         if clean and "stream" in fw:

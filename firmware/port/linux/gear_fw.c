@@ -11,12 +11,17 @@
  * controller (OFF, GPC, SMC) is selected at run time by the host's GearCommand frames, as on the
  * microcontroller (gear_app.h: the firmware starts OFF and sends the safe torque 0 until then).
  *
- * Receiving. The kernel filter passes only our IDs (GearPlantState, GearCommand) and controller
- * error frames (fw_socketcan.h), so a flood on any other ID never reaches the process. A flood on
- * our own IDs is bounded by --rx-budget: between two ticks at most that many frames are read; once
- * it is spent the process sleeps until its next deadline, so the 100 Hz step always runs. The
- * socket's receive queue holds about one budget of frames: beyond it the kernel drops the newest
- * (counted: kernel_drops), so what is read under a flood is at most about a tick old.
+ * Receiving. One socket per consumed ID (GearPlantState, GearCommand, in lock-step also SilTick;
+ * fw_socketcan.h's receive set), each with a kernel filter for that one ID (the state socket also
+ * takes the controller error frames), so a flood on any other ID never reaches the process, and a
+ * flood on one of our IDs fills only that ID's queue. A flood on our own IDs is bounded by
+ * --rx-budget PER SOCKET: between two ticks at most that many frames are read from each; once
+ * a socket's budget is spent it is not polled until the next tick (when all are spent the process
+ * sleeps until its next deadline), so the 100 Hz step always runs, and a flood at GearCommand
+ * spends the command socket's budget only. Each receive queue holds about one budget of frames:
+ * beyond it the kernel drops the newest (counted per socket: rx_ids, and summed: kernel_drops), so
+ * what is read under a flood is at most about a tick old. The frames of the sockets reach the
+ * application in kernel-timestamp order (fw_can_set_next merges the batches).
  * Only a state frame that gear_app_on_frame ACCEPTS (length, CRC, alive counter, range) is fresh:
  * a rejected frame neither triggers nor times a tick, and a tick without an accepted state frame
  * since the previous tick is a stale tick (in both modes, and the same test as gear_app's
@@ -126,9 +131,8 @@ typedef struct {
     uint32_t err_bus_off;  /* CAN_ERR_BUSOFF */
     uint32_t err_protocol; /* CAN_ERR_PROT / CAN_ERR_ACK */
     uint8_t last_error_code; /* the last protocol error as a bxCAN LEC value (the DBC's CanLastErrorCode) */
-    fw_can_rx_stats_t rx;
-    uint64_t rx_budget_spent; /* tick intervals in which --rx-budget frames were read */
-    uint32_t rx_max_per_tick; /* most frames read between two ticks */
+    uint64_t rx_budget_spent; /* tick intervals in which some socket's --rx-budget was read */
+    uint32_t rx_max_per_tick; /* most frames read between two ticks (all sockets) */
     uint64_t torque_tx;
     uint64_t status_tx;
     uint64_t tx_errors;
@@ -145,6 +149,7 @@ typedef struct {
 /* Large (histograms) and shared with the signal-free exit path: static, locked by mlockall. */
 static fw_run_t g_run;
 static gear_app_t g_app;
+static fw_can_set_t g_can; /* the receive sockets (and the one we send on) */
 static volatile sig_atomic_t g_stop_signal;
 
 static void on_stop_signal(int sig)
@@ -256,12 +261,25 @@ static int write_stats(const fw_opts_t *o, const fw_run_t *r, const gear_app_t *
             "  \"stream\": {\"ticks\": %" PRIu64 ", \"stale_ticks\": %" PRIu64 ", \"trailing_stale\": %" PRIu64 "},\n",
             r->ticks, r->frame_ticks, r->deadline_ticks, r->stale_ticks, r->stream_ticks, r->stream_stale,
             r->stream_pending);
+    const fw_can_rx_stats_t rx = fw_can_set_totals(&g_can);
     fprintf(f,
             "  \"state_rx\": %" PRIu64 ", \"state_rejected\": %" PRIu64 ", \"command_rx\": %" PRIu64
             ", \"other_rx\": %" PRIu64 ", \"rejected_rx\": %" PRIu64 ", \"dropped_rx\": %" PRIu32
             ", \"kernel_drops\": %" PRIu32 ", \"tick_rejected\": %" PRIu64 ",\n",
-            r->state_rx, r->state_rejected, r->command_rx, r->other_rx, r->rejected_rx, r->rx.malformed,
-            r->rx.kernel_drops, r->tick_rejected);
+            r->state_rx, r->state_rejected, r->command_rx, r->other_rx, r->rejected_rx, rx.malformed,
+            rx.kernel_drops, r->tick_rejected);
+    /* per receive socket (one per ID): frames read, its own kernel drops and malformed frames, the
+     * ticks in which its budget ran out, and the most frames read from it between two ticks */
+    fprintf(f, "  \"rx_ids\": {");
+    for (size_t i = 0; i < g_can.n; i++) {
+        const fw_can_sock_t *k = &g_can.sock[i];
+        fprintf(f,
+                "%s\"0x%03" PRIX32 "\": {\"frames\": %" PRIu64 ", \"kernel_drops\": %" PRIu32
+                ", \"dropped_rx\": %" PRIu32 ", \"budget_spent\": %" PRIu64 ", \"max_per_tick\": %" PRIu32 "}",
+                i == 0u ? "" : ", ", k->id, k->frames_read, k->rx.kernel_drops, k->rx.malformed, k->budget_spent,
+                k->max_per_budget);
+    }
+    fprintf(f, "},\n");
     fprintf(f,
             "  \"rx_budget_spent\": %" PRIu64 ", \"rx_max_per_tick\": %" PRIu32 ",\n"
             "  \"bus_errors\": {\"frames\": %" PRIu64 ", \"error_warning\": %" PRIu32 ", \"error_passive\": %" PRIu32
@@ -274,11 +292,12 @@ static int write_stats(const fw_opts_t *o, const fw_run_t *r, const gear_app_t *
             r->torque_tx, r->status_tx, r->tx_errors, r->deadline_misses, r->overruns, r->missed_periods);
     fprintf(f,
             "  \"app\": {\"ticks\": %" PRIu32 ", \"mode\": %d, \"u_raw\": %" PRId32 ", \"state_supervision\": %d, "
-            "\"command_supervision\": %d, \"state_accepted\": %" PRIu32 ", \"state_timeouts\": %" PRIu32
+            "\"command_supervision\": %d, \"state_accepted\": %" PRIu32 ", \"command_accepted\": %" PRIu32
+            ", \"state_timeouts\": %" PRIu32
             ", \"state_overruns\": %" PRIu32 ", \"controller_faults\": %" PRIu32 ", \"unknown_id_frames\": %" PRIu32
             ", \"worst_step_time_us\": %" PRIu32 ", \"deadline_misses\": %" PRIu32 "},\n",
             app->ticks, (int)app->mode, app->u_raw, (int)app->state_sup.state, (int)app->cmd_sup.state,
-            app->state_sup.accepted, app->state_sup.count[GEAR_REJ_TIMEOUT], app->state_overruns,
+            app->state_sup.accepted, app->cmd_sup.accepted, app->state_sup.count[GEAR_REJ_TIMEOUT], app->state_overruns,
             app->controller_faults, app->unknown_id_frames, app->worst_step_time_us, app->deadline_misses);
     write_causes(f, "state_rejects", &app->state_sup);
     write_causes(f, "command_rejects", &app->cmd_sup);
@@ -354,12 +373,13 @@ static void count_error_frame(fw_run_t *r, const fw_frame_t *fr)
  * the kernel or the size check dropped, and the host clock. */
 static void note_port(const fw_run_t *r, gear_app_t *app)
 {
+    const fw_can_rx_stats_t rx = fw_can_set_totals(&g_can);
     const gear_app_port_status_t st = {
         .error_warning = r->err_warning,
         .error_passive = r->err_passive,
         .bus_off = r->err_bus_off,
         .lec_events = r->err_protocol,
-        .rx_dropped = r->rx.kernel_drops + r->rx.malformed,
+        .rx_dropped = rx.kernel_drops + rx.malformed,
         .last_error_code = r->last_error_code,
         .clock = GEAR_CLOCK_SRC_HOST,
         .clock_fallback = false,
@@ -455,37 +475,33 @@ typedef struct {
     int64_t last_tick_ns;    /* start of the last tick */
     int64_t real_minus_mono; /* CLOCK_REALTIME - CLOCK_MONOTONIC, refreshed every tick */
     int64_t state_rx_real;   /* kernel RX time of the newest accepted state frame not yet used */
-    uint32_t budget_left;
-    uint32_t read_since_tick;
 } rt_loop_t;
 
-/* Reads what is queued, within the budget, and hands it to the application: one batch (so that the
- * loop looks at its deadline between batches), or until the queue is empty (drain: the periodic
- * tick). Returns 0 or FW_CAN_RX_ERROR (errno kept). */
-static int rt_receive(int fd, fw_run_t *r, gear_app_t *app, rt_loop_t *L, bool drain)
+/* Reads what is queued, within each socket's budget, and hands it to the application in
+ * kernel-timestamp order: one batch from each socket ppoll found readable (all of them: mark_all),
+ * so that the loop looks at its deadline between batches, or until every queue is empty or its
+ * budget spent (drain: the periodic tick). Returns 0 or FW_CAN_RX_ERROR (errno kept). */
+static int rt_receive(fw_can_set_t *set, fw_run_t *r, gear_app_t *app, rt_loop_t *L, bool mark_all, bool drain)
 {
-    static fw_frame_t batch[FW_CAN_BATCH_MAX];
-    while (L->budget_left > 0u) {
-        unsigned want = L->budget_left < FW_CAN_BATCH_MAX ? L->budget_left : FW_CAN_BATCH_MAX;
-        int n = fw_can_recv_batch(fd, batch, want, &r->rx);
-        if (n == FW_CAN_RX_ERROR) {
-            return FW_CAN_RX_ERROR;
+    do {
+        if (mark_all || drain) {
+            fw_can_set_mark_all(set);
         }
-        const int64_t now = clock_ns(CLOCK_MONOTONIC);
-        /* the frames read count against the budget (a malformed one, dropped in the batch, does not) */
-        L->budget_left -= (uint32_t)n < L->budget_left ? (uint32_t)n : L->budget_left;
-        L->read_since_tick += (uint32_t)n;
-        for (int i = 0; i < n; i++) {
-            const fw_frame_t *fr = &batch[i];
-            int64_t rx_mono = fr->rx_realtime_ns != 0 ? fr->rx_realtime_ns - L->real_minus_mono : now;
-            if (deliver(r, app, fr, (uint64_t)rx_mono / 1000u)) {
-                L->state_rx_real = fr->rx_realtime_ns != 0 ? fr->rx_realtime_ns : now + L->real_minus_mono;
+        for (;;) {
+            fw_frame_t fr;
+            int rc = fw_can_set_next(set, &fr);
+            if (rc == FW_CAN_RX_ERROR) {
+                return FW_CAN_RX_ERROR;
+            }
+            if (rc != FW_CAN_RX_FRAME) {
+                break;
+            }
+            const int64_t rx_real = fr.rx_realtime_ns != 0 ? fr.rx_realtime_ns : clock_ns(CLOCK_REALTIME);
+            if (deliver(r, app, &fr, (uint64_t)(rx_real - L->real_minus_mono) / 1000u)) {
+                L->state_rx_real = rx_real;
             }
         }
-        if (!drain || (unsigned)n < want) {
-            break; /* one batch, or the queue is empty */
-        }
-    }
+    } while (drain && fw_can_set_maybe_more(set));
     return 0;
 }
 
@@ -510,7 +526,7 @@ static void rt_follow_arrival(rt_loop_t *L, int64_t arrival_ns)
 
 /* One tick: the application step and its frames, timing accounted. release_ns: the requested wake
  * (frame arrival or deadline), wake_ns: when the tick began. */
-static int rt_tick(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app, rt_loop_t *L, bool frame_tick,
+static int rt_tick(fw_can_set_t *set, const fw_opts_t *o, fw_run_t *r, gear_app_t *app, rt_loop_t *L, bool frame_tick,
                    int64_t release_ns, int64_t wake_ns)
 {
     const int64_t wake_real_ns = clock_ns(CLOCK_REALTIME);
@@ -536,7 +552,7 @@ static int rt_tick(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app, rt_
     count_tick(r, fresh);
     r->frame_ticks += frame_tick ? 1u : 0u;
     r->deadline_ticks += frame_tick ? 0u : 1u;
-    int sent = send_out(fd, r, &out);
+    int sent = send_out(fw_can_set_tx_fd(set), r, &out);
     if (sent != 0) {
         return bus_failure(r, o, -sent, "send");
     }
@@ -549,12 +565,12 @@ static int rt_tick(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app, rt_
         fw_hist_add(&r->rx_to_tx, done_ns + L->real_minus_mono - used_rx_real);
     }
 
-    if (L->read_since_tick > r->rx_max_per_tick) {
-        r->rx_max_per_tick = L->read_since_tick;
+    const uint32_t read = fw_can_set_read_in_budget(set);
+    if (read > r->rx_max_per_tick) {
+        r->rx_max_per_tick = read;
     }
-    r->rx_budget_spent += L->budget_left == 0u ? 1u : 0u;
-    L->budget_left = o->rx_budget;
-    L->read_since_tick = 0u;
+    r->rx_budget_spent += fw_can_set_any_spent(set) ? 1u : 0u;
+    fw_can_set_budget(set, o->rx_budget); /* every socket's budget anew */
     L->last_tick_ns = wake_ns;
     if (frame_tick) {
         rt_follow_arrival(L, used_rx_real - L->real_minus_mono);
@@ -574,14 +590,14 @@ static int rt_tick(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app, rt_
     return FW_EXIT_OK;
 }
 
-static int run_realtime(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app)
+static int run_realtime(fw_can_set_t *set, const fw_opts_t *o, fw_run_t *r, gear_app_t *app)
 {
     rt_loop_t L;
     memset(&L, 0, sizeof L);
     L.period_ns = (int64_t)o->period_us * 1000;
     L.margin_ns = (int64_t)o->deadline_margin_us * 1000;
     L.spacing_ns = L.period_ns / 5;
-    L.budget_left = o->rx_budget;
+    fw_can_set_budget(set, o->rx_budget);
     L.real_minus_mono = clock_ns(CLOCK_REALTIME) - clock_ns(CLOCK_MONOTONIC);
     const int64_t start_ns = clock_ns(CLOCK_MONOTONIC);
     L.deadline_ns = start_ns + L.period_ns;
@@ -593,18 +609,18 @@ static int run_realtime(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app
         int rc = FW_EXIT_OK;
         bool ticked = false;
         if (pending && now >= L.last_tick_ns + L.spacing_ns) {
-            rc = rt_tick(fd, o, r, app, &L, true, L.state_rx_real - L.real_minus_mono, now);
+            rc = rt_tick(set, o, r, app, &L, true, L.state_rx_real - L.real_minus_mono, now);
             ticked = true;
         } else if (now >= L.deadline_ns) {
             /* what is queued now (periodic: all of it; on the frame trigger one batch, a frame that
              * came with the deadline); an accepted state frame makes it a frame tick after all */
-            if (rt_receive(fd, r, app, &L, !on_frame) != 0) {
+            if (rt_receive(set, r, app, &L, true, !on_frame) != 0) {
                 return bus_failure(r, o, errno, "receive");
             }
             if (on_frame && app->state_sup.fresh) {
-                rc = rt_tick(fd, o, r, app, &L, true, L.state_rx_real - L.real_minus_mono, now);
+                rc = rt_tick(set, o, r, app, &L, true, L.state_rx_real - L.real_minus_mono, now);
             } else {
-                rc = rt_tick(fd, o, r, app, &L, false, L.deadline_ns, now);
+                rc = rt_tick(set, o, r, app, &L, false, L.deadline_ns, now);
             }
             ticked = true;
         }
@@ -622,16 +638,17 @@ static int run_realtime(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app
         if (pending && L.last_tick_ns + L.spacing_ns < wake_at) {
             wake_at = L.last_tick_ns + L.spacing_ns;
         }
-        if (on_frame && L.budget_left > 0u) {
-            int w = fw_can_wait(fd, wake_at - now);
+        if (on_frame) {
+            /* the sockets with budget left; when every budget is spent this sleeps until wake_at */
+            int w = fw_can_set_poll(set, wake_at - now);
             if (w == FW_CAN_RX_ERROR) {
                 return bus_failure(r, o, errno, "poll");
             }
-            if (w == 1 && rt_receive(fd, r, app, &L, false) != 0) {
+            if (w == 1 && rt_receive(set, r, app, &L, false, false) != 0) {
                 return bus_failure(r, o, errno, "receive");
             }
         } else {
-            /* periodic mode, or the receive budget is spent: the socket waits until the next tick */
+            /* periodic mode: the sockets wait until the next tick */
             struct timespec ts = ns_to_ts(wake_at);
             (void)clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL); /* EINTR: the loop checks */
         }
@@ -689,30 +706,27 @@ static bool tick_accept(tick_seq_t *seq, const fw_frame_t *fr)
 }
 
 /* The lock-step loop (see the file comment): frames in as they come, a tick on each SilTick. */
-static int run_lockstep(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app)
+static int run_lockstep(fw_can_set_t *set, const fw_opts_t *o, fw_run_t *r, gear_app_t *app)
 {
+    const int fd = fw_can_set_tx_fd(set);
     const int64_t start_ns = clock_ns(CLOCK_MONOTONIC);
     uint64_t vclock_us = 0;
     uint64_t silent_ms = 0;
     int64_t state_rx_ns = 0;
     tick_seq_t seq = {.synced = false, .counter = 0u, .tick = 0u};
-    if (fw_can_set_rx_timeout(fd, o->stale_ms) != 0) {
-        return bus_failure(r, o, errno, "SO_RCVTIMEO");
-    }
     int rc = lockstep_tick(fd, o, r, app, &vclock_us, 0); /* the hello */
     if (rc != 0) {
         return rc;
     }
     while (g_stop_signal == 0) {
-        fw_frame_t fr;
-        rc = fw_can_recv(fd, &fr, true, &r->rx);
+        rc = fw_can_set_poll(set, (int64_t)o->stale_ms * 1000000);
         if (rc == FW_CAN_RX_INTERRUPTED) {
             continue;
         }
         if (rc == FW_CAN_RX_ERROR) {
-            return bus_failure(r, o, errno, "receive");
+            return bus_failure(r, o, errno, "poll");
         }
-        if (rc != FW_CAN_RX_FRAME) {
+        if (rc == 0) {
             silent_ms += o->stale_ms;
             if (o->idle_timeout_s > 0.0 && (double)silent_ms / 1000.0 >= o->idle_timeout_s) {
                 static char reason[96];
@@ -724,7 +738,25 @@ static int run_lockstep(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app
             continue;
         }
         silent_ms = 0;
-        if (!fr.is_error && fr.id == GEAR_CAN_ID_SIL_TICK) {
+        /* In kernel-timestamp order across the sockets: when the tick socket is readable, the
+         * state and command frames sent before that tick are already queued on their own sockets
+         * (a vcan frame is queued on every socket within its sender's write), and fw_can_set_next
+         * reads and hands them over before the tick, so a tick never overtakes its sample's frames. */
+        for (;;) {
+            fw_frame_t fr;
+            rc = fw_can_set_next(set, &fr);
+            if (rc == FW_CAN_RX_ERROR) {
+                return bus_failure(r, o, errno, "receive");
+            }
+            if (rc != FW_CAN_RX_FRAME) {
+                break;
+            }
+            if (fr.is_error || fr.id != GEAR_CAN_ID_SIL_TICK) {
+                if (deliver(r, app, &fr, vclock_us)) {
+                    state_rx_ns = fr.rx_realtime_ns;
+                }
+                continue;
+            }
             if (!tick_accept(&seq, &fr)) {
                 r->tick_rejected++;
                 continue;
@@ -733,19 +765,15 @@ static int run_lockstep(int fd, const fw_opts_t *o, fw_run_t *r, gear_app_t *app
             if (rc != 0) {
                 return rc;
             }
-        } else if (deliver(r, app, &fr, vclock_us)) {
-            state_rx_ns = fr.rx_realtime_ns;
-            continue;
-        } else {
-            continue;
-        }
-        if (o->cycles > 0u && r->ticks >= o->cycles) {
-            r->exit_reason = "cycles done";
-            return FW_EXIT_OK;
-        }
-        if (o->duration_s > 0.0 && limits_reached(o, r, start_ns, clock_ns(CLOCK_MONOTONIC))) {
-            r->exit_reason = "duration done";
-            return FW_EXIT_OK;
+            fw_can_set_budget(set, UINT32_MAX); /* lock-step reads without a bound (no deadline) */
+            if (o->cycles > 0u && r->ticks >= o->cycles) {
+                r->exit_reason = "cycles done";
+                return FW_EXIT_OK;
+            }
+            if (o->duration_s > 0.0 && limits_reached(o, r, start_ns, clock_ns(CLOCK_MONOTONIC))) {
+                r->exit_reason = "duration done";
+                return FW_EXIT_OK;
+            }
         }
     }
     return FW_EXIT_OK;
@@ -794,8 +822,9 @@ int main(int argc, char **argv)
     }
     const uint32_t rx_ids[] = {GEAR_CAN_ID_PLANT_STATE, GEAR_CAN_ID_COMMAND, GEAR_CAN_ID_SIL_TICK};
     const size_t n_ids = (o.mode == FW_MODE_LOCKSTEP) ? 3u : 2u; /* the tick: lock-step only */
-    int fd = fw_can_open(o.iface, rx_ids, n_ids, o.rx_budget);
-    if (fd < 0) {
+    /* a socket per ID, each queue about one budget; lock-step reads without a budget */
+    if (fw_can_set_open(&g_can, o.iface, rx_ids, n_ids, o.rx_budget,
+                        o.mode == FW_MODE_LOCKSTEP ? UINT32_MAX : o.rx_budget) != 0) {
         r->exit_reason = "cannot open the CAN interface";
         r->exit_status = FW_EXIT_SETUP;
         write_stats(&o, r, &g_app);
@@ -808,9 +837,8 @@ int main(int argc, char **argv)
                 r->sched_policy, r->mlocked ? ", memory locked" : "");
     }
     const int64_t t0 = clock_ns(CLOCK_MONOTONIC);
-    status = o.mode == FW_MODE_LOCKSTEP ? run_lockstep(fd, &o, r, &g_app) : run_realtime(fd, &o, r, &g_app);
+    status = o.mode == FW_MODE_LOCKSTEP ? run_lockstep(&g_can, &o, r, &g_app) : run_realtime(&g_can, &o, r, &g_app);
     r->wall_s = (double)(clock_ns(CLOCK_MONOTONIC) - t0) / 1e9;
-    close(fd);
     if (r->exit_reason == NULL) {
         r->exit_reason = g_stop_signal == SIGINT ? "SIGINT" : (g_stop_signal == SIGTERM ? "SIGTERM" : "stopped");
     }
@@ -818,6 +846,7 @@ int main(int argc, char **argv)
     if (write_stats(&o, r, &g_app) != 0 && status == FW_EXIT_OK) {
         status = FW_EXIT_SETUP;
     }
+    fw_can_set_close(&g_can); /* after the stats: they read its counts */
     if (!o.quiet) {
         fprintf(stderr,
                 "gear_fw: %s after %" PRIu64 " ticks (%" PRIu64 " stale, %" PRIu64 " state frames, %" PRIu64
