@@ -497,10 +497,17 @@ class Candump:
         output has not grown for 2 s (the bus is quiet after a run; the guest stalls for up to a
         few hundred ms under load), SIGINT, and its figures."""
         size, still, deadline = -1, time.monotonic(), time.monotonic() + 60.0
+        read, lines = 0, 0  # the file grows only: count the new bytes' lines, not the whole file again
         while self.proc.poll() is None and time.monotonic() < deadline:
             now = self.path.stat().st_size
-            if expected is not None and now != size and _lines(self.path) >= expected:
-                break
+            if expected is not None and now != size:
+                with self.path.open("rb") as f:
+                    f.seek(read)
+                    chunk = f.read()
+                read += len(chunk)
+                lines += chunk.count(b"\n")
+                if lines >= expected:
+                    break
             if now != size:
                 size, still = now, time.monotonic()
             elif expected is None and time.monotonic() - still > 2.0:
