@@ -120,3 +120,29 @@ def test_live_stderr_streams_the_guest_output(capfd: pytest.CaptureFixture[str])
     err = capfd.readouterr().err
     assert "live-line" in err + run.stderr  # streamed in UML, captured natively
     assert "Powering off" not in err
+
+
+def test_console_forwarding_drops_the_power_off_line_split_across_reads(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """The guest console is a tty (CR LF): a read that ends between the CR and the LF of the
+    power-off line must not let it through as a progress redraw; a real redraw (CR alone) passes."""
+    import os
+    import threading
+    import time
+
+    r, w = os.pipe()
+
+    def guest() -> None:
+        for part in (b"bar 1\rbar 2\r", b"\nlive-line\r\nPowering off.\r", b"\n"):
+            os.write(w, part)
+            time.sleep(0.2)  # each part its own read
+        os.close(w)
+
+    t = threading.Thread(target=guest)
+    t.start()
+    canenv._forward_console(r)
+    t.join()
+    err = capsys.readouterr().err
+    assert "Powering off" not in err
+    assert err == "bar 1\rbar 2\nlive-line\n"

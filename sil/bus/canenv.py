@@ -509,13 +509,17 @@ def _forward_console(fd: int) -> None:
                 text = line.decode(errors="replace").rstrip("\r")
                 if text not in _CONSOLE_NOISE:
                     sys.stderr.write(text + "\n")
-            # a progress bar redraws with CR and no LF: pass it on as it comes
-            if b"\r" in pending:
-                head, _, pending = pending.rpartition(b"\r")
+            # a progress bar redraws with CR and no LF: pass it on as it comes (a CR that ends the
+            # chunk may be the first half of a CR LF: it waits for the next chunk)
+            body = pending[:-1] if pending.endswith(b"\r") else pending
+            if b"\r" in body:
+                head, _, rest = body.rpartition(b"\r")
+                pending = rest + pending[len(body) :]
                 sys.stderr.write(head.decode(errors="replace") + "\r")
             sys.stderr.flush()
-        if pending.strip():
-            sys.stderr.write(pending.decode(errors="replace") + "\n")
+        text = pending.decode(errors="replace").rstrip("\r")
+        if text.strip() and text not in _CONSOLE_NOISE:
+            sys.stderr.write(text + "\n")
 
 
 def _collect(argv: tuple[str, ...], job: Path, t_launch_wall: float, start: float, rc: int) -> CompletedRun:
