@@ -25,16 +25,19 @@ ARM_BUILD_FILES = ("test_arm_images", "test_arm_qemu", "test_flash")
 #: Files whose runs need a CAN interface (sil.bus.canenv.run_with_vcan, or gear-sil commands that use it).
 BUS_FILES = ("test_sil_bus", "test_faults", "test_linux_port", "test_canenv", "test_pil")
 #: Handed out first on several workers, longest first (measured with --durations; the rest keep
-#: their order).
+#: their order; ./gear test passes --no-loadscope-reorder, or xdist would order the files by their
+#: number of tests).
 LONGEST_FIRST = (
-    "test_sil_bus",
-    "test_faults",
-    "test_core_closed_loop",
-    "test_pil",
-    "test_core_qp_oracle",
-    "test_sweep_dask",
-    "test_chaos",
-    "test_lint",
+    "test_sil_bus",  # 330 s serial (e6797b9, 2 cores): one user-mode Linux batch of bus runs
+    "test_faults",  # 128 s: the fault campaign, one boot
+    "test_core_closed_loop",  # 97 s
+    "test_core_qp_oracle",  # 40 s
+    "test_pil",  # 40 s
+    "test_sweep_dask",  # 40 s
+    "test_chaos",  # 32 s
+    "test_lint",  # 32 s
+    "test_can_fuzz",  # 18 s
+    "test_canenv",  # 16 s
 )
 
 
