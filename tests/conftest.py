@@ -4,9 +4,9 @@
 GEAR_TEST_WORKERS=0 runs it in one process). Every test file is one unit of work (its group), so a
 module- or session-scoped fixture (one user-mode Linux batch, one ARM build) is made once, on one
 worker. Files that must not run beside each other share a group: the ARM image builds (they write
-the same build/arm-* folders), and, where the host kernel itself has CAN, every file that runs on
-the bus (they would share the host's vcan0; inside user-mode Linux each boot has its own).
-The longest files are handed out first, so that no long file starts last.
+the same build/arm-* folders), the PIL image builds likewise, and, where the host kernel itself has
+CAN, every file that runs on the bus (they would share the host's vcan0; inside user-mode Linux
+each boot has its own). The longest files are handed out first, so that no long file starts last.
 """
 
 from __future__ import annotations
@@ -22,8 +22,11 @@ BUILD = Path(os.environ.get("GEAR_BUILD", ROOT / "build"))
 #: Files that build into the same build/arm-* folders (test_arm_qemu and test_flash import
 #: test_arm_images' build fixture).
 ARM_BUILD_FILES = ("test_arm_images", "test_arm_qemu", "test_flash")
+#: Files that build the PIL images (sil.bus.pil.pil_image: build/arm-pil-*; test_pil_faults: the PIL
+#: fault campaign, when there is one).
+PIL_BUILD_FILES = ("test_pil", "test_pil_faults")
 #: Files whose runs need a CAN interface (sil.bus.canenv.run_with_vcan, or gear-sil commands that use it).
-BUS_FILES = ("test_sil_bus", "test_faults", "test_linux_port", "test_canenv", "test_pil")
+BUS_FILES = ("test_sil_bus", "test_faults", "test_linux_port", "test_canenv", *PIL_BUILD_FILES)
 #: Handed out first on several workers, longest first (measured with --durations; the rest keep
 #: their order; ./gear test passes --no-loadscope-reorder, or xdist would order the files by their
 #: number of tests).
@@ -78,6 +81,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             group = "arm_build"
         elif shared_bus and stem in BUS_FILES:
             group = "host_vcan"
+        elif stem in PIL_BUILD_FILES:
+            group = "pil_build"
         item.add_marker(pytest.mark.xdist_group(group))
     rank = {stem: i for i, stem in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda it: rank.get(it.path.stem, len(rank)))  # stable: file order kept otherwise
