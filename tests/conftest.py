@@ -24,7 +24,7 @@ BUILD = Path(os.environ.get("GEAR_BUILD", ROOT / "build"))
 ARM_BUILD_FILES = ("test_arm_images", "test_arm_qemu", "test_flash")
 #: Files that build the PIL images (sil.bus.pil.pil_image: build/arm-pil-*; test_pil_faults: the PIL
 #: fault campaign, when there is one).
-PIL_BUILD_FILES = ("test_pil", "test_pil_faults")
+PIL_BUILD_FILES = ("test_pil", "test_pil_faults", "test_pil_tuning")
 #: Files whose runs need a CAN interface (sil.bus.canenv.run_with_vcan, or gear-sil commands that use it).
 BUS_FILES = ("test_sil_bus", "test_faults", "test_linux_port", "test_canenv", *PIL_BUILD_FILES)
 #: Handed out first on several workers, longest first (measured with --durations; the rest keep
@@ -33,6 +33,7 @@ BUS_FILES = ("test_sil_bus", "test_faults", "test_linux_port", "test_canenv", *P
 LONGEST_FIRST = (
     "test_sil_bus",  # 330 s serial (e6797b9, 2 cores): one user-mode Linux batch of bus runs
     "test_faults",  # 128 s: the fault campaign, one boot
+    "test_pil_faults",  # 100 s (d91a02e): the fault campaign's selection on the PIL targets, with test_pil
     "test_core_closed_loop",  # 97 s
     "test_core_qp_oracle",  # 40 s
     "test_pil",  # 40 s
