@@ -22,8 +22,8 @@ BUILD = Path(os.environ.get("GEAR_BUILD", ROOT / "build"))
 #: Files that build into the same build/arm-* folders (test_arm_qemu and test_flash import
 #: test_arm_images' build fixture).
 ARM_BUILD_FILES = ("test_arm_images", "test_arm_qemu", "test_flash")
-#: Files that build the PIL images (sil.bus.pil.pil_image: build/arm-pil-*; test_pil_faults: the PIL
-#: fault campaign, when there is one).
+#: Files that build the PIL images (sil.bus.pil.pil_image: build/arm-pil-*: the PIL runs, the PIL
+#: fault campaign, the PIL tuning).
 PIL_BUILD_FILES = ("test_pil", "test_pil_faults", "test_pil_tuning")
 #: Files whose runs need a CAN interface (sil.bus.canenv.run_with_vcan, or gear-sil commands that use it).
 BUS_FILES = ("test_sil_bus", "test_faults", "test_linux_port", "test_canenv", *PIL_BUILD_FILES)
