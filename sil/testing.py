@@ -120,18 +120,23 @@ ROOT = Path(__file__).resolve().parents[1]
 _BATCH = "sil_batch.pickle"
 
 
+def in_guest(argv: list[str], timeout_s: float = 600.0) -> Any:
+    """``python argv...`` where vcan0 exists (inside one user-mode Linux boot where this kernel has no
+    CAN: sil.bus.canenv.run_with_vcan), from the project root, with the project on PYTHONPATH and
+    GEAR_SIL_BUS_CHILD=1 (the runs know they are a test's batch). Returns the CompletedRun."""
+    from sil.bus import canenv
+
+    env = dict(os.environ, GEAR_SIL_BUS_CHILD="1", PYTHONPATH=str(ROOT))
+    return canenv.run_with_vcan([sys.executable, *argv], cwd=ROOT, env=env, timeout_s=timeout_s)
+
+
 def sil_batch(out: Path, build: Path, cfgs: Mapping[str, Any], timeout_s: float = 600.0) -> dict[str, Path]:
     """The lock-step SIL run of each named RunConfig into ``out/<name>`` (run_bus: gear_fw over vcan0),
     all in one user-mode Linux boot where this kernel has no CAN. Returns the run folders; AssertionError
     with the guest's output when a run fails (its logs stay in its folder)."""
-    from sil.bus import canenv
-
     out.mkdir(parents=True, exist_ok=True)
     (out / _BATCH).write_bytes(pickle.dumps(dict(cfgs)))
-    env = dict(os.environ, GEAR_SIL_BUS_CHILD="1", PYTHONPATH=str(ROOT))
-    res = canenv.run_with_vcan(
-        [sys.executable, "-m", "sil.testing", str(out), str(build)], cwd=ROOT, env=env, timeout_s=timeout_s
-    )
+    res = in_guest(["-m", "sil.testing", str(out), str(build)], timeout_s)
     status_file = out / "batch.json"
     status = json.loads(status_file.read_text()) if status_file.exists() else None
     if res.returncode != 0 or status != {name: 0 for name in cfgs}:

@@ -112,7 +112,7 @@ def _batch(out: Path, build: Path) -> None:
 
 @pytest.fixture(scope="module")
 def batch(build_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from sil.bus import canenv
+    from sil.testing import in_guest
 
     for numeric in ("float", "fixed"):
         fw = build_dir / "firmware" / "port" / "linux" / f"gear_fw_{numeric}"
@@ -122,15 +122,7 @@ def batch(build_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     if reuse:
         return Path(reuse)
     out = tmp_path_factory.mktemp("sil_bus")
-    env = dict(os.environ)
-    env["GEAR_SIL_BUS_CHILD"] = "1"
-    env["PYTHONPATH"] = str(ROOT)
-    res = canenv.run_with_vcan(
-        [sys.executable, str(Path(__file__).resolve()), str(out), str(build_dir)],
-        cwd=ROOT,
-        env=env,
-        timeout_s=1200,
-    )
+    res = in_guest([str(Path(__file__).resolve()), str(out), str(build_dir)], timeout_s=1200)
     if res.returncode != 0 or not (out / "batch.json").exists():
         pytest.fail(
             f"the bus batch failed (status {res.returncode}):\n{res.stderr[-3000:]}\n{res.stdout[-2000:]}"
