@@ -705,13 +705,17 @@ def _frames(reader: Any) -> Counter[tuple[int, bytes]]:
     return Counter((m.arbitration_id, bytes(m.data)) for m in reader if not m.is_error_frame)
 
 
-def _frames_check(d: Path, sc_json: dict[str, Any]) -> tuple[bool, str]:
+def _frames_check(
+    d: Path, sc_json: dict[str, Any], run: dict[str, Any], fw: dict[str, Any]
+) -> tuple[bool, str]:
+    """The *frames logged* check of a run directory (``run``, ``fw``: its run.json and firmware
+    stats, as the judge read them)."""
     import can
 
     if sc_json.get("target", "sil") != "sil":
-        return _pil_frames_check(d)
+        return _pil_frames_check(d, run, fw)
     logged = _frames(can.LogReader(str(d / "frames.log")))
-    iface = json.loads((d / "run.json").read_text())["config"]["iface"]
+    iface = run["config"]["iface"]
     lines = (d / "candump.log").read_text().splitlines(keepends=True)
     ours = "".join(x for x in lines if x.startswith("(") and x.split()[1] == iface)
     dumped = _frames(can.io.CanutilsLogReader(io.StringIO(ours)))
@@ -726,7 +730,7 @@ def _frames_check(d: Path, sc_json: dict[str, Any]) -> tuple[bool, str]:
     )
 
 
-def _pil_frames_check(d: Path) -> tuple[bool, str]:
+def _pil_frames_check(d: Path, run: dict[str, Any], fw: dict[str, Any]) -> tuple[bool, str]:
     """PIL (no SocketCAN, no candump): frames.log holds exactly the frames of the line's transcript
     (wire.log, both directions); the image's side of it is exactly what QEMU itself recorded of the
     UART's output (uart.log, and uart.N.log of each image before a restart); the image counted as
@@ -742,14 +746,13 @@ def _pil_frames_check(d: Path) -> tuple[bool, str]:
         f = frame_line(line[2:])
         if f is not None:
             (sent if line.startswith(b"> ") else got)[f] += 1
-    killed = any(e.get("kind") == "kill_firmware" for e in json.loads((d / "run.json").read_text())["events"])
+    killed = any(e.get("kind") == "kill_firmware" for e in run["events"])
     qemu = Counter(f for log in d.glob("uart*.log") for f in frame_lines(log.read_bytes(), killed=killed))
     n_blf = sum(1 for _ in can.BLFReader(str(d / "frames.blf")))
     wire = sent + got
     n_log = sum(logged.values())
     missing, extra = sum((wire - logged).values()), sum((logged - wire).values())
     q_missing, q_extra = sum((qemu - got).values()), sum((got - qemu).values())
-    fw = json.loads((d / "firmware_stats.json").read_text()) if (d / "firmware_stats.json").exists() else {}
     last = ((fw.get("link") or {}).get("tx_frames") or [None])[-1]
     if "frames" in fw and last is not None:  # the image's frame lines: to its queue or its filter's
         image = int(fw["frames"])
@@ -815,7 +818,7 @@ def judge(sc: Scenario, d: Path, clean: Path | None) -> dict[str, Any]:
             f"completed: {err or 'yes'}",
         )
 
-    checks["frames logged"] = _frames_check(d, sc_json)
+    checks["frames logged"] = _frames_check(d, sc_json, run, fw)
 
     # the safe reaction and the hold before it
     start, end = sc.start, sc.end

@@ -47,11 +47,14 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sil.bus import RunError
 from sil.bus.firmware import Firmware
 from sil.bus.socket import FRAME, MSG_CONFIRM, TIMESPEC
+
+if TYPE_CHECKING:
+    from sil.bus.runner import Runner
 
 ROOT = Path(__file__).resolve().parents[2]
 TARGETS = ("sil", "pil-m4", "pil-m0")
@@ -253,7 +256,7 @@ class SlcanLink:
 
     def connect(self, timeout_s: float, alive: Firmware) -> None:
         """Connects to QEMU's chardev server (retried until it listens), then opens the channel. A
-        reconnection (a restarted image) starts from a clean line."""
+        reconnection (a restarted image) keeps the previous image's whole lines still to be read."""
         if self.sock is not None:
             self.sock.close()
             self.sock = None
@@ -353,10 +356,14 @@ class SlcanLink:
             if not chunk:
                 self._eof = True  # QEMU closed the socket (the image ended)
                 return None
-            parts = (self._rx + chunk).split(b"\r")
-            self._rx = parts.pop()
-            self._lines.extend(parts)
+            self._take(chunk)
         return self._lines.popleft()
+
+    def _take(self, chunk: bytes) -> None:
+        """Bytes from the image: whole lines queued, the unfinished one kept for the next chunk."""
+        parts = (self._rx + chunk).split(b"\r")
+        self._rx = parts.pop()
+        self._lines.extend(parts)
 
     def _next(self, timeout_s: float) -> tuple[int, bytes, float, bool] | None:
         self._flush()
@@ -410,9 +417,7 @@ class SlcanLink:
                 chunk = b""
             if not chunk:
                 break
-            parts = (self._rx + chunk).split(b"\r")
-            self._rx = parts.pop()
-            self._lines.extend(parts)
+            self._take(chunk)
         self._eof = True
 
     def write_raw(self, data: bytes) -> None:
@@ -587,7 +592,7 @@ def make_pil(
 SIL_ONLY_FAULTS = ("bus_down",)
 
 
-def pil_runner(cfg: Any, out: Path, build: Path, target: str) -> Any:
+def pil_runner(cfg: Any, out: Path, build: Path, target: str) -> Runner:
     """The plant runner (sil/bus/runner.py, as for the SIL) against the target's PIL image (cfg: a
     RunConfig, lock-step); PilError when the run cannot be made."""
     from sil.bus.runner import Runner
